@@ -5,7 +5,12 @@ sequentially, ``findChessboardCorners`` (ADAPTIVE_THRESH | NORMALIZE_IMAGE) at f
 ``cornerSubPix`` with the fixed 11 x 11 window, then ``calibrateCamera``. Ours is
 ``calibration.detect.detect_sources`` (search on a reduced copy, adaptive refinement at full
 resolution, all CPUs) + ``calibration.intrinsics.calibrate``. The views are rendered once into a
-temporary folder by :mod:`calibration.synthetic`, so both are scored against exact corners.
+temporary folder by :mod:`calibration.synthetic`, so both are scored against exact corners, and
+written twice: lossless PNG, and JPEG at quality 95 (what a 24-MP camera writes).
+
+Both pipelines have to decode every image, and that decode is most of the baseline's time (about
+75 % for PNG, 55-65 % for JPEG at 24 MP). Our time cannot fall below decode / CPUs, so each row
+also prints the ceiling ``CPUs x baseline / decode`` that this machine allows.
 
 Run: ``python -m benchmarks.bench_calibrate`` (20 views of 6000 x 4000 px) or ``--quick``
 (8 views of 3000 x 2000 px).
@@ -34,7 +39,9 @@ def _camera(w: int, h: int) -> Any:
     return CameraModel((w, h), K, np.array([-0.12, 0.05, 0.0004, -0.0003, 0.0]), "opencv5")
 
 
-def _render(folder: Path, n: int, w: int, h: int) -> tuple[Any, Any, list[Path], list[np.ndarray]]:
+def _render(
+    folder: Path, n: int, w: int, h: int
+) -> tuple[Any, Any, dict[str, list[Path]], list[np.ndarray]]:
     import cv2
 
     from calibration.synthetic import _RayField, random_poses, render_view
@@ -45,7 +52,8 @@ def _render(folder: Path, n: int, w: int, h: int) -> tuple[Any, Any, list[Path],
     rng = np.random.default_rng(7)
     field = _RayField(cam, 16.0)
     poses = random_poses(cam, board, n, rng=rng, fill=(0.3, 0.6))
-    paths, truths = [], []
+    paths: dict[str, list[Path]] = {"png": [], "jpg": []}
+    truths = []
     for i, T in enumerate(poses):
         v = render_view(
             cam,
@@ -60,32 +68,39 @@ def _render(folder: Path, n: int, w: int, h: int) -> tuple[Any, Any, list[Path],
         )
         p = folder / f"view{i:02d}.png"
         cv2.imwrite(str(p), v.image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        paths.append(p)
+        paths["png"].append(p)
+        p = folder / f"view{i:02d}.jpg"
+        cv2.imwrite(str(p), v.image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        paths["jpg"].append(p)
         truths.append(v.corners_px)
     return cam, board, paths, truths
 
 
 def _baseline(
     paths: list[Path], board: Any, size: tuple[int, int]
-) -> tuple[dict[int, np.ndarray], Any]:
+) -> tuple[dict[int, np.ndarray], Any, float]:
+    """The plain loop; also returns the seconds it spent decoding images."""
     import cv2
 
     objp = board.object_points().astype(np.float32)
     found: dict[int, np.ndarray] = {}
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
+    t_decode = 0.0
     for i, p in enumerate(paths):
+        t0 = time.perf_counter()
         g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        t_decode += time.perf_counter() - t0
         ok, c = cv2.findChessboardCorners(
             g, board.pattern_size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         )
         if ok:
             found[i] = cv2.cornerSubPix(g, c, (11, 11), (-1, -1), crit).reshape(-1, 2)
     if len(found) < 3:
-        return found, None
+        return found, None, t_decode
     res = cv2.calibrateCamera(
         [objp] * len(found), [c.astype(np.float32) for c in found.values()], size, None, None
     )
-    return found, res
+    return found, res, t_decode
 
 
 def _errors(found: dict[int, np.ndarray], truths: list[np.ndarray]) -> np.ndarray:
@@ -145,34 +160,32 @@ def _no_board_row(folder: Path, board: Any, w: int, h: int, cap_s: float) -> dic
     )
 
 
-def run(quick: bool = False) -> list[dict[str, Any]]:
-    """Render, run both pipelines, return one row (time, corner accuracy, focal error)."""
+def _compare(
+    fmt: str, paths: list[Path], cam: Any, board: Any, truths: list[np.ndarray]
+) -> dict[str, Any]:
+    """Both pipelines on one set of files: one row."""
+    from calibration.batch import default_workers
     from calibration.detect import detect_sources
     from calibration.intrinsics import calibrate
 
-    n, w, h = (8, 3000, 2000) if quick else (20, 6000, 4000)
-    with tempfile.TemporaryDirectory(prefix="bench-calib-") as tmp:
-        t0 = time.perf_counter()
-        cam, board, paths, truths = _render(Path(tmp), n, w, h)
-        print(
-            f"rendered {n} views of {w}x{h} px in {time.perf_counter() - t0:.1f} s", file=sys.stderr
-        )
+    n = len(paths)
+    w, h = cam.image_size
+    t0 = time.perf_counter()
+    found_b, res_b, t_decode = _baseline(paths, board, (w, h))
+    t_base = time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        found_b, res_b = _baseline(paths, board, (w, h))
-        t_base = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        rep = detect_sources(paths, board, progress=False, cache=False)
-        cal = calibrate(rep.detections, board)
-        t_ours = time.perf_counter() - t0
-        clutter = _no_board_row(Path(tmp), board, w, h, 20.0 if quick else 60.0)
+    t0 = time.perf_counter()
+    rep = detect_sources(paths, board, progress=False, cache=False)
+    cal = calibrate(rep.detections, board)
+    t_ours = time.perf_counter() - t0
 
     index = {str(p): i for i, p in enumerate(paths)}
     found_o = {index[d.source]: d.image_points for d in rep.detections}
     e_o, e_b = _errors(found_o, truths), _errors(found_b, truths)
     fx_o = abs(cal.model.fx / cam.fx - 1) * 100
     fx_b = abs(res_b[1][0, 0] / cam.fx - 1) * 100 if res_b is not None else float("nan")
+    cpus = default_workers()
+    ceiling = cpus * t_base / t_decode if t_decode > 0 else float("inf")
 
     def acc(e: np.ndarray, k: int, fx: float) -> str:
         return (
@@ -180,18 +193,34 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
             f"fx err {fx:.3f} %"
         )
 
-    return [
-        row(
-            "calibrate",
-            f"{n} views {w}x{h} chessboard 9x6",
-            t_ours,
-            "OpenCV loop (findChessboardCorners + cornerSubPix 11x11 + calibrateCamera)",
-            t_base,
-            acc(e_o, len(found_o), fx_o),
-            acc(e_b, len(found_b), fx_b),
-        ),
-        clutter,
-    ]
+    return row(
+        "calibrate",
+        f"{n} views {w}x{h} chessboard 9x6, {fmt}",
+        t_ours,
+        "OpenCV loop (findChessboardCorners + cornerSubPix 11x11 + calibrateCamera)",
+        t_base,
+        acc(e_o, len(found_o), fx_o),
+        acc(e_b, len(found_b), fx_b)
+        + f"; decoding is {100 * t_decode / t_base:.0f} % of it: ceiling on {cpus} CPUs "
+        f"{ceiling:.1f}x",
+    )
+
+
+def run(quick: bool = False) -> list[dict[str, Any]]:
+    """Render, run both pipelines on PNG and on JPEG files, and the no-board frame."""
+    n, w, h = (8, 3000, 2000) if quick else (20, 6000, 4000)
+    with tempfile.TemporaryDirectory(prefix="bench-calib-") as tmp:
+        t0 = time.perf_counter()
+        cam, board, paths, truths = _render(Path(tmp), n, w, h)
+        print(
+            f"rendered {n} views of {w}x{h} px in {time.perf_counter() - t0:.1f} s", file=sys.stderr
+        )
+        rows = [
+            _compare("PNG", paths["png"], cam, board, truths),
+            _compare("JPEG q95", paths["jpg"], cam, board, truths),
+        ]
+        rows.append(_no_board_row(Path(tmp), board, w, h, 20.0 if quick else 60.0))
+    return rows
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ __all__ = [
 
 #: File suffixes read as videos (frames sampled with cv2.VideoCapture).
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm"}
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,11 @@ class DetectionSettings:
         Largest refinement half-width, px.
     max_side_px : int
         Images whose longer side exceeds this are searched on a reduced copy, px.
+    coarse_side_px : int
+        Chessboards in such images are first searched on a coarser copy, reduced by a whole
+        factor to at most this longer side (``findChessboardCornersSB`` costs 37 ms at 750 x 500
+        against 150 ms at 1280 x 853, one thread); the ``max_side_px`` copy is searched only when
+        the coarse one has no board. ``0`` turns the coarse pass off.
     timeout_s : float or None
         Time bound per image (the search runs in a forked child that is killed when late);
         ``None`` searches in-process without a bound.
@@ -97,6 +102,7 @@ class DetectionSettings:
     window_fraction: float = 0.3
     max_window_px: int = 40
     max_side_px: int = 1280
+    coarse_side_px: int = 800
     timeout_s: float | None = 30.0
     auto_flip: bool = True
     min_corners: int = 6
@@ -107,6 +113,8 @@ class DetectionSettings:
             raise ValueError(f"detector must be auto, sb or classic, got {self.detector!r}")
         if self.refine not in {"adaptive", "none"}:
             raise ValueError(f"refine must be adaptive or none, got {self.refine!r}")
+        if self.coarse_side_px < 0:
+            raise ValueError(f"coarse_side_px must be >= 0 (0: no coarse pass), got {self.coarse_side_px}")
         if not 0.05 <= self.window_fraction <= 0.45:
             raise ValueError(f"window_fraction must be in [0.05, 0.45], got {self.window_fraction}")
 
@@ -339,20 +347,43 @@ def _up(points: NDArray[Any], s: float) -> NDArray[np.float64]:
 # -- detectors per board type -----------------------------------------------------------------
 
 
+def _coarse(grey: NDArray[np.uint8], max_side: int) -> tuple[NDArray[np.uint8], float] | None:
+    """A copy reduced by a whole factor to at most ``max_side`` (INTER_AREA's fast path), or None."""
+    import cv2
+
+    h, w = grey.shape[:2]
+    f = math.ceil(max(h, w) / max_side)
+    if f < 2 or min(h, w) // f < 16:
+        return None
+    small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA)
+    return small, 1.0 / f
+
+
 def _find_chessboard(
     grey: NDArray[np.uint8], board: Chessboard, st: DetectionSettings
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], str, float] | None:
     import cv2
 
-    small, s = _reduced(grey, st.max_side_px)
     found = None
     name = ""
-    if st.detector in ("auto", "sb"):
-        ok, c = cv2.findChessboardCornersSB(
-            small, board.pattern_size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE
-        )
-        if ok:
-            found, name = c, "sb"
+    levels: list[tuple[NDArray[np.uint8], float] | None] = []
+    coarse = (
+        _coarse(grey, min(st.coarse_side_px, st.max_side_px))
+        if st.coarse_side_px > 0 and max(grey.shape[:2]) > st.max_side_px
+        else None
+    )
+    if coarse is not None:
+        levels.append(coarse)
+    levels.append(None)  # the max_side_px copy, made only when needed
+    for level in levels:
+        small, s = level if level is not None else _reduced(grey, st.max_side_px)
+        if st.detector in ("auto", "sb"):
+            ok, c = cv2.findChessboardCornersSB(
+                small, board.pattern_size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE
+            )
+            if ok:
+                found, name = c, "sb"
+                break
     if found is None and st.detector in ("auto", "classic"):
         flags = (
             cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
@@ -540,7 +571,11 @@ def _call_with_time_limit(fn: Callable[[], Any], seconds: float | None) -> Any:
             try:
                 data = pickle.dumps((True, fn()))
             except BaseException as exc:
-                data = pickle.dumps((False, f"{type(exc).__name__}: {exc}"))
+                try:  # the exception itself, so the caller sees the same type and message
+                    data = pickle.dumps((False, exc))
+                    pickle.loads(data)
+                except Exception:
+                    data = pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
             with os.fdopen(w, "wb") as fh:
                 fh.write(data)
         except BaseException:
@@ -570,7 +605,7 @@ def _call_with_time_limit(fn: Callable[[], Any], seconds: float | None) -> Any:
         raise RuntimeError("the detector process died without a result")
     ok, value = pickle.loads(b"".join(chunks))
     if not ok:
-        raise RuntimeError(value)
+        raise value
     return value
 
 
@@ -648,6 +683,13 @@ def _video_frames(path: Path, max_frames: int) -> Any:
         cap.release()
 
 
+def _read_and_detect(
+    path: Path, board: Board, st: DetectionSettings, det: Any
+) -> tuple[tuple[int, int], Detection | None]:
+    grey = read_grey(path)
+    return (grey.shape[1], grey.shape[0]), detect(grey, board, st, source=str(path), _det=det)
+
+
 def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) -> SourceDetections:
     """Batch worker: all detections of one image or video (module level, so it pickles)."""
     # No cv2.setNumThreads here: after a fork from a parent whose OpenCV thread pool has run
@@ -691,16 +733,16 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
         if tried == 0:
             raise ValueError(f"{path}: expected video frames, got none")
     else:
-        grey = read_grey(path)
-        size = (grey.shape[1], grey.shape[0])
         tried = 1
         try:
-            d = _call_with_time_limit(
-                lambda: detect(grey, board, st, source=str(path), _det=det), st.timeout_s
-            )
+            # read inside the bounded call: a worker that forks while it holds a decoded 24-MP
+            # image pays for it in copy-on-write faults (detection took 120 ms instead of 50)
+            size, d = _call_with_time_limit(lambda: _read_and_detect(path, board, st, det), st.timeout_s)
         except _DetectTimeoutError:
             timeouts = 1
             d = None
+            g = read_grey(path)  # only for the size, and only for the rare late image
+            size = (g.shape[1], g.shape[0])
         if d is not None:
             found.append(d)
     result = SourceDetections(

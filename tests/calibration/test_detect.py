@@ -52,9 +52,23 @@ def test_reduced_copy_then_full_resolution_refinement():
     tex = b.texture(120)  # 1440 x 1080 px drawing: searched at 600 px, refined at full size
     img = cv2.GaussianBlur(tex.image, (0, 0), 1.0)
     d = detect(img, b, DetectionSettings(max_side_px=600))
-    assert d is not None and d.scale < 0.5
+    # found on the coarse pass: a whole factor of 3 (1440 / 3 = 480 <= 600 px)
+    assert d is not None and d.scale == pytest.approx(1 / 3)
     want = tex.board_to_texture(b.object_points()[:, :2])
     assert match_to_truth(d.image_points, want).max() < 0.05
+
+
+def test_coarse_pass_falls_back_to_the_max_side_copy():
+    b = parse_board("chessboard:9x6:20mm")
+    tex = b.texture(120)
+    img = cv2.GaussianBlur(tex.image, (0, 0), 1.0)
+    # a 60 px coarse copy has 5 px squares: nothing there, so the 600 px copy is searched
+    d = detect(img, b, DetectionSettings(max_side_px=600, coarse_side_px=60))
+    assert d is not None and d.scale == pytest.approx(600 / 1440, abs=1e-3)
+    want = tex.board_to_texture(b.object_points()[:, :2])
+    assert match_to_truth(d.image_points, want).max() < 0.05
+    off = detect(img, b, DetectionSettings(max_side_px=600, coarse_side_px=0))
+    assert off is not None and off.scale == pytest.approx(600 / 1440, abs=1e-3)
 
 
 def test_charuco_mirrored_and_inverted_are_found_and_mapped_back():
@@ -82,6 +96,14 @@ def test_time_bound_kills_a_slow_search():
         _call_with_time_limit(lambda: time.sleep(10), 0.3)
     assert time.perf_counter() - t0 < 5
     assert _call_with_time_limit(lambda: 42, 5.0) == 42
+
+
+def test_time_bound_reraises_the_error_of_the_bounded_call():
+    def bad() -> None:
+        raise ValueError("x.png: expected an image file")
+
+    with pytest.raises(ValueError, match="expected an image file"):
+        _call_with_time_limit(bad, 5.0)
 
 
 def test_cache_beside_images_is_reused(tmp_path, chess_view):
