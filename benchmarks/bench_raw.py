@@ -3,7 +3,10 @@
 Baseline: ``rawpy.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16,
 adjust_maximum_thr=0, user_wb=[1, 1, 1, 1], output_color=raw)`` (the recipe of research notes
 4.1; LibRaw's default demosaic is AHD), with ``half_size=True`` for the half-size row and
-``demosaic_algorithm=LINEAR`` for the like-for-like bilinear row. Accuracy: the slope of each
+``demosaic_algorithm=LINEAR`` for the like-for-like bilinear row. DNGs are read by
+:mod:`radiometry.dng` (tifffile, libjpeg-turbo for JPEG tiles) instead of LibRaw's unpack;
+other formats (the KDC) start with LibRaw's unpack like the baseline, so for them the
+"minus unpack" row shows what is left to win. Accuracy: the slope of each
 output against ``(raw - black) / (white - black)`` at the CFA sites (:func:`radiometry.raw.linearity`);
 1 is exactly linear. Batch rows: the same decode over 6 files on 1 and 2 processes (full-size bilinear decodes)
 (:func:`calibration.batch.run_batch`); the ratio is the speed-up.
@@ -50,6 +53,13 @@ def _unpack(path: str) -> np.ndarray:
         return np.array(raw.raw_image_visible)
 
 
+def _decoder(path: str) -> str:
+    from radiometry.raw import decode_raw
+
+    text = str(decode_raw(path, demosaic_method="half").steps["decoder"])
+    return text.removeprefix("camoptics.radiometry.raw (").removesuffix(")")
+
+
 def _ours(path: str, method: str) -> np.ndarray:
     from radiometry.raw import decode_raw
 
@@ -84,13 +94,15 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         _ours(path, "half")  # warm the imports and the file cache
         t_o, img_o = timed(lambda p=path: _ours(p, "half"), repeat)
         t_b, img_b = timed(lambda p=path: _rawpy(p, half=True), repeat)
-        rows.append(row("raw decode", f"{name} half-size", t_o, "rawpy half_size linear", t_b,
+        decoder = _decoder(path)
+        rows.append(row("raw decode", f"{name} half-size, {decoder}", t_o, "rawpy half_size linear", t_b,
                         _slope(path, img_o, "half"), _slope(path, img_b, "half")))
-        # Both start with LibRaw's unpack (LJ92 decoding, bit unpacking); what is left is the work
-        # each does on the unpacked mosaic.
-        t_u, _ = timed(lambda p=path: _unpack(p), repeat)
-        rows.append(row("raw decode", f"{name} half-size minus unpack ({t_u:.3g} s)", max(t_o - t_u, 1e-4),
-                        "rawpy half_size minus unpack", max(t_b - t_u, 1e-4), "", ""))
+        if "LibRaw" in decoder:
+            # Both start with LibRaw's unpack; what is left is the work each does on the mosaic.
+            t_u, _ = timed(lambda p=path: _unpack(p), repeat)
+            rows.append(row("raw decode", f"{name} half-size minus unpack ({t_u:.3g} s)", max(t_o - t_u, 1e-4),
+                            "rawpy half_size minus unpack", max(t_b - t_u, 1e-4),
+                            f"LibRaw's unpack is {100 * t_u / t_b:.0f} % of the baseline", ""))
         for method, algo, label in (("bilinear", None, "rawpy linear recipe (AHD)"),
                                     ("bilinear", "LINEAR", "rawpy linear recipe, LINEAR"),
                                     ("ea", None, "rawpy linear recipe (AHD)")):

@@ -53,11 +53,29 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
+_IN_WORKER = False
+
+
+def in_worker() -> bool:
+    """True inside a worker process (or Dask task) of :func:`run_batch`.
+
+    Work that could use threads (tile decoding, say) uses one thread there: the batch already
+    keeps every CPU busy with processes.
+    """
+    return _IN_WORKER
+
+
 def _call(func: Callable[[T], R], item: T) -> tuple[R | None, str | None]:
     try:
         return func(item), None
     except Exception as exc:  # the batch keeps going; the error is reported by name
         return None, _describe(exc)
+
+
+def _call_in_worker(func: Callable[[T], R], item: T) -> tuple[R | None, str | None]:
+    global _IN_WORKER
+    _IN_WORKER = True
+    return _call(func, item)
 
 
 def run_batch(
@@ -139,7 +157,7 @@ def _run_processes(
                 nxt = next(it, None)
                 if nxt is None:
                     break
-                pending[pool.submit(_call, func, nxt[1])] = nxt[0]
+                pending[pool.submit(_call_in_worker, func, nxt[1])] = nxt[0]
             if not pending:
                 break
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -174,7 +192,7 @@ def _run_dask(
     try:
         futures = {}
         for i, item in enumerate(todo):
-            futures[client.submit(_call, func, item, pure=False)] = i
+            futures[client.submit(_call_in_worker, func, item, pure=False)] = i
         for fut in as_completed(futures):
             i = futures[fut]
             try:

@@ -28,8 +28,10 @@ References
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -310,18 +312,19 @@ def _positive(v: float | None) -> float | None:
     return v if v is not None and math.isfinite(v) and v > 0 else None
 
 
-def _read_exif(raw: Any, tags: dict[str, Any]) -> Exif:
-    """EXIF from the TIFF tags when present (an explicit 0 means unknown), else LibRaw's."""
-    other = raw.other
+def _read_exif(other: Any, tags: dict[str, Any]) -> Exif:
+    """EXIF from the TIFF tags when present (an explicit 0 means unknown), else LibRaw's ``other``
+    (``None``: the tags only)."""
     fields: dict[str, Any] = {}
-    for key, tag, lib in (
-        ("exposure_s", "ExposureTime", other.shutter_speed),
-        ("f_number", "FNumber", other.aperture),
-        ("focal_length_m", "FocalLength", other.focal_length),
-        ("iso", "ISOSpeedRatings", other.iso_speed),
+    for key, tag, attr in (
+        ("exposure_s", "ExposureTime", "shutter_speed"),
+        ("f_number", "FNumber", "aperture"),
+        ("focal_length_m", "FocalLength", "focal_length"),
+        ("iso", "ISOSpeedRatings", "iso_speed"),
     ):
         # colorchart.dng: EXIF ExposureTime 0/1000000 but LibRaw reports 1.0 s: trust the tag.
-        val = _rational(tags[tag]) if tag in tags else _positive(float(lib))
+        lib = float(getattr(other, attr)) if other is not None else None
+        val = _rational(tags[tag]) if tag in tags else _positive(lib)
         if isinstance(tags.get(tag), tuple) and len(tags[tag]) not in (2,):
             val = _rational(tags[tag][0])
         val = _positive(val)
@@ -329,7 +332,7 @@ def _read_exif(raw: Any, tags: dict[str, Any]) -> Exif:
             val = val * 1e-3  # EXIF focal length is in millimetres
         fields[key] = val
     ts = None
-    if other.timestamp is not None and other.timestamp.year > 1970:
+    if other is not None and other.timestamp is not None and other.timestamp.year > 1970:
         ts = other.timestamp.isoformat()
     elif tags.get("DateTimeOriginal"):
         ts = str(tags["DateTimeOriginal"])
@@ -355,13 +358,8 @@ def _wb(v: ArrayLike, colours: str) -> tuple[float, float, float] | None:
     return (float(rgb[0] / rgb[1]), 1.0, float(rgb[2] / rgb[1]))
 
 
-def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
-    """Camera -> linear sRGB from the DNG ColorMatrix tags, as dcraw's ``cam_xyz_coeff`` [1].
-
-    ColorMatrixN maps XYZ to camera space [3]; the one calibrated under D65 (illuminant 21) is
-    preferred, else the last one present. The rows of camera-from-sRGB are normalised to sum 1
-    (so that sRGB white gives unit camera values, i.e. after white balance), then inverted.
-    """
+def _dng_cam_rgb(tags: dict[str, Any]) -> NDArray[np.float64] | None:
+    """Camera from linear sRGB (not normalised) from the DNG ColorMatrix tags, or ``None``."""
     found = []
     for n in (1, 2, 3):
         v = tags.get(f"ColorMatrix{n}")
@@ -378,12 +376,34 @@ def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
     d65 = [m for ill, m in found if ill == 21]
     cam_xyz = d65[0] if d65 else found[-1][1]
     cam_rgb = cam_xyz @ _XYZ_FROM_SRGB
-    cam_rgb = cam_rgb / cam_rgb.sum(axis=1, keepdims=True)
-    return np.linalg.pinv(cam_rgb)
+    return cam_rgb
 
 
-def _resolve_white(raw: Any, white_level: float | str | None, data: NDArray[Any], kind: str) -> tuple[float, str]:
-    file_white = float(raw.white_level)
+def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
+    """Camera -> linear sRGB from the DNG ColorMatrix tags, as dcraw's ``cam_xyz_coeff`` [1].
+
+    ColorMatrixN maps XYZ to camera space [3]; the one calibrated under D65 (illuminant 21) is
+    preferred, else the last one present. The rows of camera-from-sRGB are normalised to sum 1
+    (so that sRGB white gives unit camera values, i.e. after white balance), then inverted.
+    """
+    cam_rgb = _dng_cam_rgb(tags)
+    if cam_rgb is None:
+        return None
+    return np.linalg.pinv(cam_rgb / cam_rgb.sum(axis=1, keepdims=True))
+
+
+def _dng_daylight(tags: dict[str, Any]) -> NDArray[np.float64] | None:
+    """dcraw's ``pre_mul`` for a DNG: 1 / row sums of camera-from-sRGB (sRGB white -> equal)."""
+    cam_rgb = _dng_cam_rgb(tags)
+    if cam_rgb is None:
+        return None
+    sums = cam_rgb.sum(axis=1)
+    return 1.0 / sums if np.all(sums > 0) else None
+
+
+def _resolve_white(
+    file_white: float, white_level: float | str | None, data: NDArray[Any], kind: str
+) -> tuple[float, str]:
     if white_level is None or white_level == "file":
         if kind == "cfa":
             return file_white, "file white_level"
@@ -429,7 +449,7 @@ def _info(raw: Any, path: Path, white_level: float | str | None = None) -> RawIn
         pattern, indices, kind = None, None, "non-cfa"
         planes = int(min(raw.num_colors, data.shape[-1])) if data.ndim == 3 else 1
         data = data[..., :planes] if data.ndim == 3 else data
-    white, white_src = _resolve_white(raw, white_level, data, kind)
+    white, white_src = _resolve_white(float(raw.white_level), white_level, data, kind)
     cm = _matrix_or_none(raw.color_matrix)
     cm_src = "libraw color_matrix" if cm is not None else "none"
     if cm is None:
@@ -457,8 +477,80 @@ def _info(raw: Any, path: Path, white_level: float | str | None = None) -> RawIn
         rgb_xyz_matrix=_matrix_or_none(raw.rgb_xyz_matrix),
         size=(int(w), int(h)),
         planes=planes,
-        exif=_read_exif(raw, tags),
+        exif=_read_exif(raw.other, tags),
     )
+
+
+def _libraw_indices(pattern: str) -> tuple[tuple[int, ...], ...]:
+    """LibRaw's colour index per quad position for ``color_desc == "RGBG"``: R 0, G 1, B 2, and 3
+    for the green that shares its row with blue (``RGGB`` -> ((0, 1), (3, 2)))."""
+    rows = (pattern[:2], pattern[2:])
+    idx = []
+    for row in rows:
+        idx.append(tuple(3 if c == "G" and "B" in row else "RGB".index(c) for c in row))
+    return tuple(idx)
+
+
+def _dng_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, NDArray[np.uint16], str] | None:
+    """RawInfo and visible mosaic of a DNG read by :mod:`radiometry.dng`, or ``None`` (use LibRaw)."""
+    from calibration.batch import default_workers, in_worker
+    from radiometry.dng import read_dng_mosaic
+
+    m = read_dng_mosaic(path, threads=1 if in_worker() else default_workers())
+    if m is None:
+        return None
+    indices = _libraw_indices(m.pattern)
+    black = [0.0] * 4
+    for i in (0, 1):
+        for j in (0, 1):
+            black[indices[i][j]] = float(m.black[i, j])
+    white, white_src = _resolve_white(m.white, white_level, m.data, "cfa")
+    cm = _dng_color_matrix(m.tags)
+    daylight = _dng_daylight(m.tags)
+    make = str(m.tags.get("Make", "") or "").strip()
+    model = str(m.tags.get("Model", m.tags.get("UniqueCameraModel", "")) or "").strip()
+    info = RawInfo(
+        path=str(path),
+        make=make,
+        model=model,
+        kind="cfa",
+        cfa_pattern=m.pattern,
+        pattern_indices=indices,
+        black_levels=tuple(black),
+        white_level=white,
+        white_level_source=white_src,
+        camera_wb=_wb(np.r_[1.0 / m.as_shot_neutral, 0.0], "RGBG"),
+        daylight_wb=None if daylight is None else _wb(np.r_[daylight, 0.0], "RGBG"),
+        color_matrix=None if cm is None else _matrix_or_none(cm),
+        color_matrix_source="DNG ColorMatrixN" if cm is not None else "none",
+        rgb_xyz_matrix=None,  # LibRaw leaves it all zero for every DNG (research notes 4.2)
+        size=(int(m.data.shape[1]), int(m.data.shape[0])),
+        planes=1,
+        exif=_read_exif(None, m.tags),
+    )
+    return info, m.data, m.decoder
+
+
+@contextlib.contextmanager
+def _source(
+    path: str | os.PathLike[str], white_level: float | str | None = None, *, libraw: bool = False
+) -> Iterator[tuple[RawInfo, NDArray[Any], Any, str]]:
+    """``(info, visible mosaic, LibRaw handle or None, decoder)`` of a raw file.
+
+    DNGs that :func:`radiometry.dng.read_dng_mosaic` handles are read without LibRaw (its
+    unpack is most of a decode's time); everything else, and ``libraw=True`` (LibRaw's demosaic
+    needs its handle), goes through rawpy. The mosaic is only valid inside the ``with`` block.
+    """
+    p = Path(path)
+    if not libraw and p.is_file():
+        fast = _dng_source(p, white_level)
+        if fast is not None:
+            info, vis, decoder = fast
+            yield info, vis, None, decoder
+            return
+    with _open(p) as raw:
+        info = _info(raw, p, white_level)
+        yield info, raw.raw_image_visible, raw, "rawpy/LibRaw unpack"
 
 
 def read_raw_info(path: str | os.PathLike[str], *, white_level: float | str | None = None) -> RawInfo:
@@ -475,9 +567,8 @@ def read_raw_info(path: str | os.PathLike[str], *, white_level: float | str | No
     -------
     RawInfo
     """
-    p = Path(path)
-    with _open(p) as raw:
-        return _info(raw, p, white_level)
+    with _source(path, white_level) as (info, _vis, _raw, _decoder):
+        return info
 
 
 # --------------------------------------------------------------------------------------------
@@ -592,9 +683,8 @@ def load_dark(paths: ArrayLike | str | os.PathLike[str] | list[Any]) -> NDArray[
         raise ValueError("expected at least one dark frame, got none")
     acc: NDArray[np.float64] | None = None
     for p in items:
-        with _open(p) as raw:
-            info = _info(raw, Path(p))
-            data = np.asarray(raw.raw_image_visible, dtype=np.float64)
+        with _source(p) as (info, vis, _raw, _decoder):
+            data = np.asarray(vis, dtype=np.float64)
             if info.kind == "non-cfa":
                 data = data[..., : info.planes]
         if acc is None:
@@ -649,9 +739,8 @@ def read_mosaic(
     """
     p = Path(path)
     _check_saturation(saturation)
-    with _open(p) as raw:
-        info = _info(raw, p, white_level)
-        vis = raw.raw_image_visible  # a view on LibRaw's buffer: use it before the file closes
+    with _source(p, white_level) as (info, vis, _raw, _decoder):
+        # vis may be a view on LibRaw's buffer: use it before the file closes
         shape = vis.shape if info.kind == "cfa" else (*vis.shape[:2], info.planes)
         d = _check_dark(dark, shape, p)
         if info.kind == "cfa":
@@ -1011,9 +1100,8 @@ def decode_raw(
         raise ValueError(f"demosaic must be one of {', '.join(DEMOSAIC_METHODS)}, got {demosaic_method!r}")
     _check_saturation(saturation)
     method = demosaic_method
-    with _open(p) as raw:
-        info = _info(raw, p, white_level)
-        vis = raw.raw_image_visible  # a view on LibRaw's buffer: use it before the file closes
+    with _source(p, white_level, libraw=method in LIBRAW_DEMOSAIC) as (info, vis, raw, decoder):
+        # vis may be a view on LibRaw's buffer: use it before the file closes
         shape = vis.shape if info.kind == "cfa" else (*vis.shape[:2], info.planes)
         d = _check_dark(dark, shape, p)
         if info.kind != "cfa":
@@ -1035,7 +1123,7 @@ def decode_raw(
         img = apply_white_balance(img, mult)
     img, M = camera_to_colour(img, info, colour)
     steps = {
-        "decoder": "camoptics.radiometry.raw (rawpy/LibRaw unpack)",
+        "decoder": f"camoptics.radiometry.raw ({decoder})",
         "black_levels_dn": list(info.black_levels),
         "white_level_dn": info.white_level,
         "white_level_source": info.white_level_source,

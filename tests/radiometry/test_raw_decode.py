@@ -116,16 +116,18 @@ def test_kdc_decodes_with_exif() -> None:
 
 
 def test_dng_matrices_and_white_balance() -> None:
-    info = R.read_raw_info(colorchart())
+    from pathlib import Path
+
+    info = R.read_raw_info(colorchart())  # read from the DNG tags (radiometry.dng), no LibRaw
     assert info.rgb_xyz_matrix is None  # LibRaw leaves it all zero for DNG (LibRaw#425, #751)
-    assert info.color_matrix_source == "libraw color_matrix"
+    assert info.color_matrix_source == "DNG ColorMatrixN"
     # AsShotNeutral (1000/1000, 2477/1000, 1462/1000) -> multipliers 1/neutral, G = 1
     assert info.camera_wb == pytest.approx((2.477, 1.0, 2.477 / 1.462), rel=1e-4)
     # The DNG ColorMatrix1 turned into rgb_cam as dcraw does equals LibRaw's color_matrix
-    from pathlib import Path
-
-    dng = R._dng_color_matrix(R._tiff_tags(Path(colorchart())))
-    np.testing.assert_allclose(dng, np.asarray(info.color_matrix), atol=3e-4)
+    with R._open(colorchart()) as raw:
+        lib = R._info(raw, Path(colorchart()))
+    assert lib.color_matrix_source == "libraw color_matrix"
+    np.testing.assert_allclose(info.color_matrix, lib.color_matrix, atol=3e-4)
 
 
 def test_srgb_linear_matches_libraw_srgb() -> None:
