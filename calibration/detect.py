@@ -690,6 +690,15 @@ def _read_and_detect(
     return (grey.shape[1], grey.shape[0]), detect(grey, board, st, source=str(path), _det=det)
 
 
+def _bounded_size(path: Path, seconds: float | None) -> tuple[int, int]:
+    """The size of an image whose search ran out of time (decoding it once more, bounded too)."""
+    try:
+        h, w = _call_with_time_limit(lambda: read_grey(path).shape[:2], seconds)
+    except _DetectTimeoutError:
+        raise ValueError(f"{path}: expected an image that decodes within {seconds:g} s, it did not") from None
+    return int(w), int(h)
+
+
 def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) -> SourceDetections:
     """Batch worker: all detections of one image or video (module level, so it pickles)."""
     # No cv2.setNumThreads here: after a fork from a parent whose OpenCV thread pool has run
@@ -741,8 +750,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
         except _DetectTimeoutError:
             timeouts = 1
             d = None
-            g = read_grey(path)  # only for the size, and only for the rare late image
-            size = (g.shape[1], g.shape[0])
+            size = _bounded_size(path, st.timeout_s)
         if d is not None:
             found.append(d)
     result = SourceDetections(

@@ -358,25 +358,42 @@ def _wb(v: ArrayLike, colours: str) -> tuple[float, float, float] | None:
     return (float(rgb[0] / rgb[1]), 1.0, float(rgb[2] / rgb[1]))
 
 
+def _dng_matrix(v: Any, n: int) -> NDArray[np.float64] | None:
+    if v is None:
+        return None
+    vals = np.asarray(v, dtype=float).ravel()
+    if vals.size == 2 * n * n:  # rationals flattened as (num, den) pairs
+        if np.any(vals[1::2] == 0):
+            return None
+        vals = vals[0::2] / vals[1::2]
+    return vals.reshape(n, n) if vals.size == n * n else None
+
+
 def _dng_cam_rgb(tags: dict[str, Any]) -> NDArray[np.float64] | None:
-    """Camera from linear sRGB (not normalised) from the DNG ColorMatrix tags, or ``None``."""
+    """Camera from linear sRGB (not normalised) from the DNG colour tags, or ``None``.
+
+    Camera from XYZ is ``AB CC CM`` [3]: AnalogBalance (diagonal), the CameraCalibrationN and
+    ColorMatrixN of one calibration illuminant (D65, 21, when there is one, else the last).
+    """
     found = []
     for n in (1, 2, 3):
-        v = tags.get(f"ColorMatrix{n}")
-        if v is None:
-            continue
-        vals = np.asarray(v, dtype=float)
-        if vals.size == 18:  # rationals flattened as (num, den) pairs
-            vals = vals[0::2] / vals[1::2]
-        if vals.size != 9:
-            continue
-        found.append((tags.get(f"CalibrationIlluminant{n}"), vals.reshape(3, 3)))
+        cm = _dng_matrix(tags.get(f"ColorMatrix{n}"), 3)
+        if cm is not None:
+            found.append((tags.get(f"CalibrationIlluminant{n}"), n, cm))
     if not found:
         return None
-    d65 = [m for ill, m in found if ill == 21]
-    cam_xyz = d65[0] if d65 else found[-1][1]
-    cam_rgb = cam_xyz @ _XYZ_FROM_SRGB
-    return cam_rgb
+    d65 = [f for f in found if f[0] == 21]
+    _, n, cam_xyz = d65[0] if d65 else found[-1]
+    cc = _dng_matrix(tags.get(f"CameraCalibration{n}"), 3)
+    if cc is not None:
+        cam_xyz = cc @ cam_xyz
+    ab = tags.get("AnalogBalance")
+    if ab is not None:
+        a = np.asarray(ab, dtype=float).ravel()
+        a = a[0::2] / a[1::2] if a.size == 6 and np.all(a[1::2] != 0) else a
+        if a.size == 3 and np.all(a > 0):
+            cam_xyz = np.diag(a) @ cam_xyz
+    return cam_xyz @ _XYZ_FROM_SRGB
 
 
 def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
@@ -606,6 +623,8 @@ def _scale_cfa(
 ) -> tuple[NDArray[Any], NDArray[np.bool_]]:
     """Scale a CFA mosaic slot by slot (no full-size black map); optionally to uint16 for OpenCV."""
     black, inv = _slot_levels(info)
+    if quantise and dark is None and vis.dtype == np.uint16:
+        return _quantise_by_table(vis, black, inv, saturation)
     out = np.empty(vis.shape, dtype=np.uint16 if quantise else np.float32)
     sat = np.empty(vis.shape, dtype=bool)
     tmp = np.empty((vis.shape[0] // 2 + 1, vis.shape[1] // 2 + 1), dtype=np.float32)
@@ -620,6 +639,35 @@ def _scale_cfa(
         else:
             np.multiply(t, inv[i, j], out=out[i::2, j::2])
         # raw >= black + saturation (white - black), on the raw values (not the dark-subtracted)
+        np.greater_equal(v, black[i, j] + saturation / inv[i, j], out=sat[i::2, j::2])
+    return out, sat
+
+
+def _quantise_by_table(
+    vis: NDArray[np.uint16], black: NDArray[np.float32], inv: NDArray[np.float32], saturation: float
+) -> tuple[NDArray[np.uint16], NDArray[np.bool_]]:
+    """:func:`_scale_cfa` with ``quantise`` for 16-bit data: one table lookup per CFA slot (one
+    for the whole mosaic when the slots share their levels) instead of five array passes. The
+    tables are computed with the same float32 operations, so the result is identical."""
+    codes = np.arange(65536, dtype=np.float32)
+    tables: dict[tuple[float, float], NDArray[np.uint16]] = {}
+    for i in (0, 1):
+        for j in (0, 1):
+            key = (float(black[i, j]), float(inv[i, j]))
+            if key not in tables:
+                t = codes - black[i, j]
+                t *= inv[i, j] * np.float32(65535.0)
+                t += np.float32(0.5)
+                np.clip(t, 0, 65535, out=t)
+                tables[key] = t.astype(np.uint16)
+    if len(tables) == 1:
+        out = next(iter(tables.values()))[vis]
+        sat = (codes >= black[0, 0] + saturation / inv[0, 0])[vis]
+        return out, sat
+    out = np.empty(vis.shape, dtype=np.uint16)
+    sat = np.empty(vis.shape, dtype=bool)
+    for i, j, v in _slots(vis):
+        out[i::2, j::2] = tables[(float(black[i, j]), float(inv[i, j]))][v]
         np.greater_equal(v, black[i, j] + saturation / inv[i, j], out=sat[i::2, j::2])
     return out, sat
 
@@ -917,8 +965,7 @@ def _opencv_demosaic(
     # CFA phase for an even pad) makes the border as exact as the interior.
     q = cv2.copyMakeBorder(q, 2, 2, 2, 2, cv2.BORDER_REFLECT_101)
     rgb = cv2.demosaicing(q, _bayer_code(info.cfa_pattern, method))[2:-2, 2:-2]
-    img = rgb.astype(np.float32)
-    img *= np.float32(1.0 / 65535.0)
+    img = np.multiply(rgb, np.float32(1.0 / 65535.0), dtype=np.float32)  # one pass
     sat = cv2.dilate(sat.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     return img, sat
 

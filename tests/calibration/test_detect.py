@@ -199,3 +199,28 @@ def test_charuco_legacy_pattern_needs_the_legacy_flag():
     assert d is not None and len(d.ids) == legacy.n_corners
     dn = detect(img, new)
     assert dn is None or len(dn.ids) < legacy.n_corners
+
+
+def test_a_late_image_is_counted_with_its_size(tmp_path, chess_view, monkeypatch):
+    import calibration.detect as detect_module
+
+    b, v = chess_view
+    p = tmp_path / "view.png"
+    cv2.imwrite(str(p), v.image)
+    monkeypatch.setattr(detect_module, "detect", lambda *a, **k: time.sleep(10))  # runs in the forked child
+    st = DetectionSettings(timeout_s=0.5)
+    r = detect_sources([p], b, st, workers=1, progress=False, cache=False)
+    (src,) = r.sources
+    assert src.timeouts == 1 and not src.detections and src.image_size == (480, 360)
+
+
+def test_an_image_that_does_not_even_decode_in_time_is_named(tmp_path, chess_view, monkeypatch):
+    import calibration.detect as detect_module
+
+    b, v = chess_view
+    p = tmp_path / "view.png"
+    cv2.imwrite(str(p), v.image)
+    monkeypatch.setattr(detect_module, "read_grey", lambda path: time.sleep(10))
+    st = DetectionSettings(timeout_s=0.5)
+    r = detect_sources([p], b, st, workers=1, progress=False, cache=False)
+    assert not r.sources and "decodes within 0.5 s" in r.failed[0][1]

@@ -192,3 +192,17 @@ def test_in_worker_is_true_only_in_batch_workers():
     assert [r.value for r in run_batch(_worker_flag, [0, 1], workers=1, progress=False)] == [False, False]
     assert [r.value for r in run_batch(_worker_flag, [0, 1, 2], workers=2, progress=False)] == [True] * 3
     assert not in_worker()
+
+
+def test_analog_balance_and_camera_calibration_enter_the_colour_matrix_as_in_libraw(tmp_path, codes):
+    extra = [
+        (50727, 5, 3, (1100, 1000, 1000, 1000, 900, 1000), True),  # AnalogBalance
+        (50723, 10, 9, (1050, 1000, 0, 1, 0, 1, 0, 1, 1, 1, 0, 1, 0, 1, 0, 1, 950, 1000), True),
+    ]
+    p = _write_dng(tmp_path / "ab.dng", codes, extra=extra)
+    plain = R.read_raw_info(_write_dng(tmp_path / "plain.dng", codes))
+    info = R.read_raw_info(p)
+    _, lib = _libraw(p)
+    assert info.daylight_wb != pytest.approx(plain.daylight_wb, rel=1e-3)  # the tags matter
+    assert info.daylight_wb == pytest.approx(lib.daylight_wb, rel=2e-4)
+    np.testing.assert_allclose(info.color_matrix, lib.color_matrix, atol=3e-4)

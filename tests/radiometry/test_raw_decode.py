@@ -59,7 +59,7 @@ def test_colorchart_linear_against_manual_normalisation(method: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["half", "bilinear"])
 def test_blackmagic_linear_against_manual_normalisation(method: str) -> None:
-    # LJ92 + linearisation table (applied by LibRaw at unpack); black 512, white 65535
+    # 12-bit lossy JPEG tiles (SOF1) + linearisation table; black 512, white 65535
     d = R.decode_raw(blackmagic(), demosaic_method=method)
     lin = R.linearity(blackmagic(), d.image, method)
     assert abs(lin["slope"] - 1) < 1e-4
