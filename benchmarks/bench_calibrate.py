@@ -6,11 +6,14 @@ sequentially, ``findChessboardCorners`` (ADAPTIVE_THRESH | NORMALIZE_IMAGE) at f
 ``calibration.detect.detect_sources`` (search on a reduced copy, adaptive refinement at full
 resolution, all CPUs) + ``calibration.intrinsics.calibrate``. The views are rendered once into a
 temporary folder by :mod:`calibration.synthetic`, so both are scored against exact corners, and
-written twice: lossless PNG, and JPEG at quality 95 (what a 24-MP camera writes).
+written three times: lossless grey PNG, grey JPEG at quality 95, and a 3-channel 4:2:0 JPEG at
+quality 95 (what a 24-MP camera writes). The baseline reads the grey files with
+``IMREAD_GRAYSCALE`` and the colour ones as the OpenCV calibration tutorial does (``imread``,
+then ``cvtColor``); ours decodes JPEG straight to grey (libjpeg's luma plane) in every case.
 
 Both pipelines have to decode every image, and that decode is most of the baseline's time (about
-75 % for PNG, 55-65 % for JPEG at 24 MP). Our time cannot fall below decode / CPUs, so each row
-also prints the ceiling ``CPUs x baseline / decode`` that this machine allows.
+75 % for PNG, 40-60 % for JPEG at 24 MP). Our time cannot fall below our decode time / CPUs, so
+each row also prints the ceiling ``CPUs x baseline / our decode`` that this machine allows.
 
 Run: ``python -m benchmarks.bench_calibrate`` (20 views of 6000 x 4000 px) or ``--quick``
 (8 views of 3000 x 2000 px).
@@ -52,7 +55,7 @@ def _render(
     rng = np.random.default_rng(7)
     field = _RayField(cam, 16.0)
     poses = random_poses(cam, board, n, rng=rng, fill=(0.3, 0.6))
-    paths: dict[str, list[Path]] = {"png": [], "jpg": []}
+    paths: dict[str, list[Path]] = {"png": [], "jpg": [], "colour": []}
     truths = []
     for i, T in enumerate(poses):
         v = render_view(
@@ -72,14 +75,21 @@ def _render(
         p = folder / f"view{i:02d}.jpg"
         cv2.imwrite(str(p), v.image, [cv2.IMWRITE_JPEG_QUALITY, 95])
         paths["jpg"].append(p)
+        p = folder / f"view{i:02d}_colour.jpg"  # what a camera writes: 3 channels, 4:2:0
+        cv2.imwrite(str(p), cv2.cvtColor(v.image, cv2.COLOR_GRAY2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+        paths["colour"].append(p)
         truths.append(v.corners_px)
     return cam, board, paths, truths
 
 
 def _baseline(
-    paths: list[Path], board: Any, size: tuple[int, int]
+    paths: list[Path], board: Any, size: tuple[int, int], tutorial_read: bool = False
 ) -> tuple[dict[int, np.ndarray], Any, float]:
-    """The plain loop; also returns the seconds it spent decoding images."""
+    """The plain loop; also returns the seconds it spent decoding images.
+
+    ``tutorial_read``: read as the OpenCV tutorial does (``imread`` in colour, then
+    ``cvtColor(BGR2GRAY)``) instead of ``IMREAD_GRAYSCALE``.
+    """
     import cv2
 
     objp = board.object_points().astype(np.float32)
@@ -88,7 +98,10 @@ def _baseline(
     t_decode = 0.0
     for i, p in enumerate(paths):
         t0 = time.perf_counter()
-        g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if tutorial_read:
+            g = cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2GRAY)
+        else:
+            g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
         t_decode += time.perf_counter() - t0
         ok, c = cv2.findChessboardCorners(
             g, board.pattern_size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -161,17 +174,22 @@ def _no_board_row(folder: Path, board: Any, w: int, h: int, cap_s: float) -> dic
 
 
 def _compare(
-    fmt: str, paths: list[Path], cam: Any, board: Any, truths: list[np.ndarray]
+    fmt: str,
+    paths: list[Path],
+    cam: Any,
+    board: Any,
+    truths: list[np.ndarray],
+    tutorial_read: bool = False,
 ) -> dict[str, Any]:
     """Both pipelines on one set of files: one row."""
     from calibration.batch import default_workers
-    from calibration.detect import detect_sources
+    from calibration.detect import detect_sources, read_grey
     from calibration.intrinsics import calibrate
 
     n = len(paths)
     w, h = cam.image_size
     t0 = time.perf_counter()
-    found_b, res_b, t_decode = _baseline(paths, board, (w, h))
+    found_b, res_b, t_decode = _baseline(paths, board, (w, h), tutorial_read)
     t_base = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -185,7 +203,11 @@ def _compare(
     fx_o = abs(cal.model.fx / cam.fx - 1) * 100
     fx_b = abs(res_b[1][0, 0] / cam.fx - 1) * 100 if res_b is not None else float("nan")
     cpus = default_workers()
-    ceiling = cpus * t_base / t_decode if t_decode > 0 else float("inf")
+    t0 = time.perf_counter()
+    for p in paths:  # what our pipeline spends decoding (sequentially, for the ceiling)
+        read_grey(p)
+    t_our_decode = time.perf_counter() - t0
+    ceiling = cpus * t_base / t_our_decode if t_our_decode > 0 else float("inf")
 
     def acc(e: np.ndarray, k: int, fx: float) -> str:
         return (
@@ -197,12 +219,13 @@ def _compare(
         "calibrate",
         f"{n} views {w}x{h} chessboard 9x6, {fmt}",
         t_ours,
-        "OpenCV loop (findChessboardCorners + cornerSubPix 11x11 + calibrateCamera)",
+        "OpenCV loop (findChessboardCorners + cornerSubPix 11x11 + calibrateCamera)"
+        + (", read as the tutorial (imread, cvtColor)" if tutorial_read else ", IMREAD_GRAYSCALE"),
         t_base,
         acc(e_o, len(found_o), fx_o),
         acc(e_b, len(found_b), fx_b)
-        + f"; decoding is {100 * t_decode / t_base:.0f} % of it: ceiling on {cpus} CPUs "
-        f"{ceiling:.1f}x",
+        + f"; decoding is {100 * t_decode / t_base:.0f} % of it, ours "
+        f"{1000 * t_our_decode / n:.0f} ms per view: ceiling on {cpus} CPUs {ceiling:.1f}x",
     )
 
 
@@ -217,7 +240,8 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         )
         rows = [
             _compare("PNG", paths["png"], cam, board, truths),
-            _compare("JPEG q95", paths["jpg"], cam, board, truths),
+            _compare("grey JPEG q95", paths["jpg"], cam, board, truths),
+            _compare("colour JPEG q95", paths["colour"], cam, board, truths, tutorial_read=True),
         ]
         rows.append(_no_board_row(Path(tmp), board, w, h, 20.0 if quick else 60.0))
     return rows

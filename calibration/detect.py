@@ -252,10 +252,26 @@ def _to_grey_u8(img: NDArray[Any]) -> NDArray[np.uint8]:
 
 
 def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
-    """Read an image file as 8-bit grey (16-bit and float images are scaled to their 99.9 %)."""
+    """Read an image file as 8-bit grey (16-bit and float images are scaled to their 99.9 %).
+
+    JPEG files are decoded straight to grey (``cv2.IMREAD_GRAYSCALE``): libjpeg then returns its
+    luma plane and skips the chroma upsampling and colour conversion, 3x faster than decoding to
+    colour and converting (53 ms against 157 ms for a 24-MP camera JPEG); the grey levels are
+    the same BT.601 luma within JPEG's rounding. Other formats are decoded with their bit depth
+    (:func:`calibration.io.read_image`) and converted with ``cv2.cvtColor``.
+    """
+    import cv2
+
     from calibration.io import read_image
 
-    return _to_grey_u8(read_image(path))
+    p = Path(path)
+    if p.suffix.lower() in {".jpg", ".jpeg"} and p.is_file():
+        buf = np.fromfile(p, dtype=np.uint8)
+        if buf.size:
+            grey = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+            if grey is not None and grey.dtype == np.uint8:
+                return grey
+    return _to_grey_u8(read_image(path))  # other formats, and the errors for unreadable files
 
 
 def local_spacing_px(points: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -683,6 +699,40 @@ def _video_frames(path: Path, max_frames: int) -> Any:
         cap.release()
 
 
+def _bounded_detect(
+    grey: NDArray[np.uint8],
+    board: Board,
+    st: DetectionSettings,
+    *,
+    source: str,
+    frame: int | None = None,
+    prefer: tuple[bool, bool] | None = None,
+    det: Any = None,
+) -> Detection | None:
+    """:func:`detect` with the time bound around the detectors that can run away.
+
+    ``findChessboardCornersSB`` searches the reduced copies, so its time is bounded by their size
+    (the worst measured: 0.76 s at 1280 x 853 on a texture of many small boards; 0.1-0.2 s on
+    clutter, noise or a black frame): it runs in this process. The classic detector (minutes on
+    a cluttered 24-MP frame, opencv#23558), ChArUco and circle grids run in a forked child that is
+    killed when late: forking a process that holds a 24-MP image costs about 0.1 s of system
+    time, more than the SB search itself, so only the fallbacks pay it.
+
+    Raises
+    ------
+    _DetectTimeoutError
+        When the bounded part is late.
+    """
+    if isinstance(board, Chessboard) and st.detector in ("auto", "sb"):
+        d = detect(grey, board, replace(st, detector="sb"), source=source, frame=frame)
+        if d is not None or st.detector == "sb":
+            return d
+        st = replace(st, detector="classic")
+    return _call_with_time_limit(
+        lambda: detect(grey, board, st, source=source, frame=frame, prefer=prefer, _det=det), st.timeout_s
+    )
+
+
 def _read_and_detect(
     path: Path, board: Board, st: DetectionSettings, det: Any
 ) -> tuple[tuple[int, int], Detection | None]:
@@ -727,12 +777,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
             tried += 1
             size = (grey.shape[1], grey.shape[0])
             try:
-                d = _call_with_time_limit(
-                    lambda g=grey, i=idx, p=prefer: detect(
-                        g, board, st, source=str(path), frame=i, prefer=p, _det=det
-                    ),
-                    st.timeout_s,
-                )
+                d = _bounded_detect(grey, board, st, source=str(path), frame=idx, prefer=prefer, det=det)
             except _DetectTimeoutError:
                 timeouts += 1
                 continue
@@ -743,14 +788,21 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
             raise ValueError(f"{path}: expected video frames, got none")
     else:
         tried = 1
+        size = None
         try:
-            # read inside the bounded call: a worker that forks while it holds a decoded 24-MP
-            # image pays for it in copy-on-write faults (detection took 120 ms instead of 50)
-            size, d = _call_with_time_limit(lambda: _read_and_detect(path, board, st, det), st.timeout_s)
+            if isinstance(board, Chessboard) and st.detector != "classic":
+                grey = read_grey(path)
+                size = (grey.shape[1], grey.shape[0])
+                d = _bounded_detect(grey, board, st, source=str(path))
+            else:
+                # read inside the bounded call: a worker that forks while it holds a decoded
+                # 24-MP image pays for it in copy-on-write faults (120 ms of system time)
+                size, d = _call_with_time_limit(lambda: _read_and_detect(path, board, st, det), st.timeout_s)
         except _DetectTimeoutError:
             timeouts = 1
             d = None
-            size = _bounded_size(path, st.timeout_s)
+            if size is None:
+                size = _bounded_size(path, st.timeout_s)
         if d is not None:
             found.append(d)
     result = SourceDetections(

@@ -201,26 +201,56 @@ def test_charuco_legacy_pattern_needs_the_legacy_flag():
     assert dn is None or len(dn.ids) < legacy.n_corners
 
 
-def test_a_late_image_is_counted_with_its_size(tmp_path, chess_view, monkeypatch):
-    import calibration.detect as detect_module
-
-    b, v = chess_view
-    p = tmp_path / "view.png"
-    cv2.imwrite(str(p), v.image)
-    monkeypatch.setattr(detect_module, "detect", lambda *a, **k: time.sleep(10))  # runs in the forked child
+def test_a_late_image_is_counted_with_its_size(tmp_path, monkeypatch):
+    p = tmp_path / "blank.png"
+    cv2.imwrite(str(p), np.full((360, 480), 128, np.uint8))  # SB finds nothing, classic is next
+    monkeypatch.setattr(cv2, "findChessboardCorners", lambda *a, **k: time.sleep(10))  # in the child
     st = DetectionSettings(timeout_s=0.5)
-    r = detect_sources([p], b, st, workers=1, progress=False, cache=False)
+    r = detect_sources([p], "chessboard:9x6:20mm", st, workers=1, progress=False, cache=False)
     (src,) = r.sources
     assert src.timeouts == 1 and not src.detections and src.image_size == (480, 360)
 
 
-def test_an_image_that_does_not_even_decode_in_time_is_named(tmp_path, chess_view, monkeypatch):
+def test_the_sb_search_runs_in_process_without_a_fork(tmp_path, chess_view, monkeypatch):
     import calibration.detect as detect_module
 
     b, v = chess_view
     p = tmp_path / "view.png"
     cv2.imwrite(str(p), v.image)
+
+    def no_fork(*a, **k):
+        raise AssertionError("forked although SB found the board")
+
+    monkeypatch.setattr(detect_module, "_call_with_time_limit", no_fork)
+    r = detect_sources([p], b, workers=1, progress=False, cache=False)
+    assert len(r.detections) == 1 and r.detections[0].detector.startswith("sb")
+
+
+def test_an_image_that_does_not_even_decode_in_time_is_named(tmp_path, monkeypatch):
+    import calibration.detect as detect_module
+
+    p = tmp_path / "view.png"
+    cv2.imwrite(str(p), np.full((360, 480), 128, np.uint8))
     monkeypatch.setattr(detect_module, "read_grey", lambda path: time.sleep(10))
     st = DetectionSettings(timeout_s=0.5)
-    r = detect_sources([p], b, st, workers=1, progress=False, cache=False)
+    # ChArUco images are read inside the bounded child (chessboards in-process, see above)
+    r = detect_sources([p], "charuco:5x7:30mm:22mm:DICT_5X5_100", st, workers=1, progress=False, cache=False)
     assert not r.sources and "decodes within 0.5 s" in r.failed[0][1]
+
+
+def test_read_grey_decodes_jpeg_straight_to_grey(tmp_path):
+    from calibration.detect import read_grey
+
+    rng = np.random.default_rng(1)
+    bgr = cv2.GaussianBlur(rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), (0, 0), 2)
+    ref = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(int)
+    cv2.imwrite(str(tmp_path / "c.png"), bgr)
+    np.testing.assert_array_equal(read_grey(tmp_path / "c.png"), ref)
+    cv2.imwrite(str(tmp_path / "c.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 100])
+    # libjpeg's own luma plane: BT.601 like cvtColor, within JPEG's rounding
+    assert np.abs(read_grey(tmp_path / "c.jpg").astype(int) - ref).max() <= 4
+    # 16-bit files keep the percentile scaling (not IMREAD_GRAYSCALE's top byte)
+    deep = (np.linspace(0, 4000, 60 * 80).reshape(60, 80)).astype(np.uint16)
+    cv2.imwrite(str(tmp_path / "d.png"), deep)
+    g = read_grey(tmp_path / "d.png")
+    assert g.max() == 255 and g.dtype == np.uint8
