@@ -254,10 +254,11 @@ def _to_grey_u8(img: NDArray[Any]) -> NDArray[np.uint8]:
 def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     """Read an image file as 8-bit grey (16-bit and float images are scaled to their 99.9 %).
 
-    JPEG files are decoded straight to grey (``cv2.IMREAD_GRAYSCALE``): libjpeg then returns its
-    luma plane and skips the chroma upsampling and colour conversion, 3x faster than decoding to
-    colour and converting (53 ms against 157 ms for a 24-MP camera JPEG); the grey levels are
-    the same BT.601 luma within JPEG's rounding. Other formats are decoded with their bit depth
+    JPEG files are decoded straight to grey (libjpeg-turbo's grey output, through imagecodecs,
+    else ``cv2.IMREAD_GRAYSCALE``): libjpeg then returns its luma plane and skips the chroma
+    upsampling and colour conversion, 3x faster than decoding to colour and converting (53 ms
+    against 157 ms for a 24-MP camera JPEG); the grey levels are the same BT.601 luma within
+    JPEG's rounding. Other formats are decoded with their bit depth
     (:func:`calibration.io.read_image`) and converted with ``cv2.cvtColor``.
     """
     import cv2
@@ -268,9 +269,16 @@ def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     if p.suffix.lower() in {".jpg", ".jpeg"} and p.is_file():
         buf = np.fromfile(p, dtype=np.uint8)
         if buf.size:
-            grey = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
-            if grey is not None and grey.dtype == np.uint8:
-                return grey
+            try:  # imagecodecs' libjpeg-turbo: 15 % faster than cv2.imdecode here, same pixels
+                import imagecodecs
+
+                grey = np.asarray(imagecodecs.jpeg8_decode(buf, outcolorspace="GRAY"))
+                if grey.ndim == 3 and grey.shape[2] == 1:
+                    grey = grey[..., 0]
+            except Exception:  # CMYK, 12-bit or unusual JPEGs: OpenCV's decoder
+                grey = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+            if grey is not None and grey.ndim == 2 and grey.dtype == np.uint8:
+                return np.ascontiguousarray(grey)
     return _to_grey_u8(read_image(path))  # other formats, and the errors for unreadable files
 
 

@@ -254,3 +254,16 @@ def test_read_grey_decodes_jpeg_straight_to_grey(tmp_path):
     cv2.imwrite(str(tmp_path / "d.png"), deep)
     g = read_grey(tmp_path / "d.png")
     assert g.max() == 255 and g.dtype == np.uint8
+
+
+def test_read_grey_jpeg_equals_opencv_grey_decode(tmp_path):
+    from calibration.detect import read_grey
+
+    rng = np.random.default_rng(2)
+    bgr = cv2.GaussianBlur(rng.integers(0, 256, (120, 160, 3)).astype(np.uint8), (0, 0), 1.5)
+    for sub in (cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444):
+        cv2.imwrite(str(tmp_path / "c.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, sub])
+        np.testing.assert_array_equal(read_grey(tmp_path / "c.jpg"), cv2.imread(str(tmp_path / "c.jpg"), 0))
+    (tmp_path / "bad.jpg").write_bytes(b"\xff\xd8 not a jpeg")
+    with pytest.raises(ValueError, match="cannot decode"):
+        read_grey(tmp_path / "bad.jpg")
