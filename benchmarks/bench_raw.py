@@ -9,13 +9,16 @@ other formats (the KDC) start with LibRaw's unpack like the baseline, so for the
 "minus unpack" row shows what is left to win. Accuracy: the slope of each
 output against ``(raw - black) / (white - black)`` at the CFA sites (:func:`radiometry.raw.linearity`);
 1 is exactly linear. Batch rows: the same decode over 6 files on 1 and 2 processes (full-size bilinear decodes)
-(:func:`calibration.batch.run_batch`); the ratio is the speed-up.
+(:func:`calibration.batch.run_batch`); the ratio against one process on one thread is the
+scaling, the ratio against one process with its threads what ``--workers 2`` gains.
 
 Run: ``python -m benchmarks.bench_raw`` (``--quick`` for one repeat on the two small files).
+Each time is the best of as many runs as fill about half a second (at least 3).
 """
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -51,6 +54,22 @@ def _unpack(path: str) -> np.ndarray:
 
     with rawpy.imread(path) as raw:
         return np.array(raw.raw_image_visible)
+
+
+def _one_thread(fn: Any) -> Any:
+    """Run ``fn`` as a batch worker would: one tile-decoding thread, one OpenCV thread."""
+    import cv2
+
+    import calibration.batch as batch
+
+    n, flag = cv2.getNumThreads(), batch._IN_WORKER
+    cv2.setNumThreads(1)
+    batch._IN_WORKER = True
+    try:
+        return fn()
+    finally:
+        batch._IN_WORKER = flag
+        cv2.setNumThreads(n)
 
 
 def _decoder(path: str) -> str:
@@ -92,6 +111,9 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         return rows
     for name, path in avail.items():
         _ours(path, "half")  # warm the imports and the file cache
+        if not quick:  # best of enough runs to span about 0.5 s: a 6 ms decode needs ~80
+            t_once, _ = timed(lambda p=path: _rawpy(p, half=True), 1)
+            repeat = max(3, min(100, math.ceil(0.5 / max(t_once, 1e-4))))
         t_o, img_o = timed(lambda p=path: _ours(p, "half"), repeat)
         t_b, img_b = timed(lambda p=path: _rawpy(p, half=True), repeat)
         decoder = _decoder(path)
@@ -115,10 +137,13 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     items = [batch_file] * (8 if quick else 6)
     name = Path(batch_file).name
     t1, _ = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False), 1)
+    t1s, _ = timed(lambda: _one_thread(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False)), 1)
     t2, res = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=2, progress=False), 1)
     assert all(r.ok for r in res)
-    rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2, "ours on 1 worker", t1,
+    rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2, "ours, 1 process, 1 thread", t1s,
                     "speed-up = scaling with 2 workers", ""))
+    rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2,
+                    "ours, 1 process (2 threads decode the JPEG tiles, OpenCV's pool)", t1, "", ""))
     tb2, _ = timed(lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False), 1)
     rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2,
                     "rawpy linear recipe LINEAR, 2 workers", tb2, "", ""))

@@ -246,7 +246,15 @@ class CameraModel:
         return CameraModel(tuple(image_size), self.K, self.dist, self.lens_model)
 
     def without_distortion(self) -> CameraModel:
-        """The ideal camera with the same K and zero distortion."""
+        """The ideal pinhole camera with the same K and zero distortion.
+
+        For a fisheye this is the rectilinear camera (``cv2.fisheye.undistortPoints(..., P=K)``),
+        not the equidistant one that zero Kannala-Brandt coefficients would give: undistorting
+        means mapping to the pinhole projection. Rays at or beyond 90 degrees have no pinhole
+        pixel.
+        """
+        if self.is_fisheye:
+            return CameraModel(self.image_size, self.K, np.zeros(5), "opencv5")
         return CameraModel(self.image_size, self.K, np.zeros_like(self.dist), self.lens_model)
 
     def scaled(self, factor: float) -> CameraModel:

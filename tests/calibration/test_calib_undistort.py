@@ -161,3 +161,13 @@ def test_undistort_image_and_sidecar() -> None:
     assert out.shape == (120, 160)
     info = Undistorter(small).to_dict()
     assert info["camera"] == small.to_dict() and 0.99 < info["valid_fraction"] <= 1.0
+
+
+def test_fisheye_without_distortion_is_the_pinhole_opencv_undistorts_to() -> None:
+    pin = FE.without_distortion()
+    assert not pin.is_fisheye and not np.any(pin.dist)
+    np.testing.assert_array_equal(pin.K, FE.K)
+    rng = np.random.default_rng(0)
+    px = rng.uniform([300, 250], [980, 770], (200, 2))  # well inside 90 degrees
+    ref = cv2.fisheye.undistortPoints(px[:, None].astype(np.float64), FE.K, FE.dist, P=FE.K)[:, 0]
+    np.testing.assert_allclose(undistort_points(px, FE), ref, atol=1e-3)
