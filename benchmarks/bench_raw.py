@@ -136,15 +136,16 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     batch_file = avail.get("Blackmagic.dng") or avail.get("colorchart.dng") or next(iter(avail.values()))
     items = [batch_file] * (8 if quick else 6)
     name = Path(batch_file).name
-    t1, _ = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False), 1)
-    t1s, _ = timed(lambda: _one_thread(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False)), 1)
-    t2, res = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=2, progress=False), 1)
+    run_batch(_ours_bilinear_shape, items[:2], workers=2, progress=False)  # warm up
+    t1, _ = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False), 3)
+    t1s, _ = timed(lambda: _one_thread(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False)), 3)
+    t2, res = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=2, progress=False), 3)
     assert all(r.ok for r in res)
     rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2, "ours, 1 process, 1 thread", t1s,
                     "speed-up = scaling with 2 workers", ""))
     rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2,
                     "ours, 1 process (2 threads decode the JPEG tiles, OpenCV's pool)", t1, "", ""))
-    tb2, _ = timed(lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False), 1)
+    tb2, _ = timed(lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False), 3)
     rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2,
                     "rawpy linear recipe LINEAR, 2 workers", tb2, "", ""))
     return rows
