@@ -206,3 +206,32 @@ def test_analog_balance_and_camera_calibration_enter_the_colour_matrix_as_in_lib
     assert info.daylight_wb != pytest.approx(plain.daylight_wb, rel=1e-3)  # the tags matter
     assert info.daylight_wb == pytest.approx(lib.daylight_wb, rel=2e-4)
     np.testing.assert_allclose(info.color_matrix, lib.color_matrix, atol=3e-4)
+
+
+def test_raw_in_a_subifd_behind_a_preview_as_cameras_write_it(tmp_path, codes):
+    import tifffile
+
+    ifd0 = [
+        (50706, 1, 4, (1, 4, 0, 0), True),
+        (50707, 1, 4, (1, 1, 0, 0), True),
+        (271, 2, 0, "Camoptics", True),
+        (272, 2, 0, "Sub", True),
+        (50708, 2, 0, "Camoptics Sub", True),
+        (50721, 10, 9, (6461, 10000, -1164, 10000, -857, 10000, -3825, 10000, 11597, 10000,
+                        2534, 10000, -416, 10000, 1540, 10000, 6039, 10000), True),
+        (50778, 3, 1, 21, True),
+        (50728, 5, 3, (500, 1000, 1000, 1000, 700, 1000), True),
+    ]
+    raw = [(33421, 3, 2, (2, 2), True), (33422, 1, 4, (0, 1, 1, 2), True), (50714, 4, 1, (256,), True),
+           (50717, 4, 1, 16000, True)]
+    p = tmp_path / "sub.dng"
+    with tifffile.TiffWriter(p) as tw:  # IFD 0: an RGB preview; the mosaic in its SubIFD
+        tw.write(np.zeros((16, 22, 3), np.uint8), photometric="rgb", subfiletype=1, subifds=1, extratags=ifd0)
+        tw.write(codes, photometric=32803, subfiletype=0, extratags=raw)
+    m = read_dng_mosaic(p)
+    assert m is not None and m.pattern == "RGGB"
+    lib_vis, lib = _libraw(p)
+    np.testing.assert_array_equal(m.data, lib_vis)
+    info = R.read_raw_info(p)
+    assert info.black_levels == lib.black_levels and info.white_level == lib.white_level == 16000
+    assert info.camera_wb == pytest.approx(lib.camera_wb, rel=1e-6)
