@@ -623,8 +623,6 @@ def _scale_cfa(
 ) -> tuple[NDArray[Any], NDArray[np.bool_]]:
     """Scale a CFA mosaic slot by slot (no full-size black map); optionally to uint16 for OpenCV."""
     black, inv = _slot_levels(info)
-    if quantise and dark is None and vis.dtype == np.uint16:
-        return _quantise_by_table(vis, black, inv, saturation)
     out = np.empty(vis.shape, dtype=np.uint16 if quantise else np.float32)
     sat = np.empty(vis.shape, dtype=bool)
     tmp = np.empty((vis.shape[0] // 2 + 1, vis.shape[1] // 2 + 1), dtype=np.float32)
@@ -639,35 +637,6 @@ def _scale_cfa(
         else:
             np.multiply(t, inv[i, j], out=out[i::2, j::2])
         # raw >= black + saturation (white - black), on the raw values (not the dark-subtracted)
-        np.greater_equal(v, black[i, j] + saturation / inv[i, j], out=sat[i::2, j::2])
-    return out, sat
-
-
-def _quantise_by_table(
-    vis: NDArray[np.uint16], black: NDArray[np.float32], inv: NDArray[np.float32], saturation: float
-) -> tuple[NDArray[np.uint16], NDArray[np.bool_]]:
-    """:func:`_scale_cfa` with ``quantise`` for 16-bit data: one table lookup per CFA slot (one
-    for the whole mosaic when the slots share their levels) instead of five array passes. The
-    tables are computed with the same float32 operations, so the result is identical."""
-    codes = np.arange(65536, dtype=np.float32)
-    tables: dict[tuple[float, float], NDArray[np.uint16]] = {}
-    for i in (0, 1):
-        for j in (0, 1):
-            key = (float(black[i, j]), float(inv[i, j]))
-            if key not in tables:
-                t = codes - black[i, j]
-                t *= inv[i, j] * np.float32(65535.0)
-                t += np.float32(0.5)
-                np.clip(t, 0, 65535, out=t)
-                tables[key] = t.astype(np.uint16)
-    if len(tables) == 1:
-        out = next(iter(tables.values()))[vis]
-        sat = (codes >= black[0, 0] + saturation / inv[0, 0])[vis]
-        return out, sat
-    out = np.empty(vis.shape, dtype=np.uint16)
-    sat = np.empty(vis.shape, dtype=bool)
-    for i, j, v in _slots(vis):
-        out[i::2, j::2] = tables[(float(black[i, j]), float(inv[i, j]))][v]
         np.greater_equal(v, black[i, j] + saturation / inv[i, j], out=sat[i::2, j::2])
     return out, sat
 
