@@ -128,10 +128,10 @@ def sphere_scene(size: int = 128, radius: float | None = None) -> Scene:
     return Scene("sphere", z, n.astype(np.float32), mask)
 
 
+# f(y) = 0.15 - 0.1 y (6y + 1)^2 (y - 1)^2 (3y - 2): the profile of Quéau's vase.mat (its mask's
+# half-width per row follows it with correlation 0.9997, tests/radiometry/test_render_scenes.py)
 _VASE = np.polynomial.Polynomial([0.0, 1.0]) * np.polynomial.Polynomial([1.0, 6.0]) ** 2
-_VASE = (
-    _VASE * np.polynomial.Polynomial([-1.0, 1.0]) ** 2 * np.polynomial.Polynomial([-2.0, 3.0]) ** 2
-)
+_VASE = _VASE * np.polynomial.Polynomial([-1.0, 1.0]) ** 2 * np.polynomial.Polynomial([-2.0, 3.0])
 _VASE = 0.15 - 0.1 * _VASE
 _VASE_D = _VASE.deriv()
 
@@ -140,7 +140,10 @@ def vase_scene(size: int = 128) -> Scene:
     """Zhang et al.'s vase ``z = sqrt(f(y)^2 - x^2)`` filling a ``size`` square image.
 
     The image spans the paper's domain ``x in [-0.5, 0.5]``, ``y in [0, 1]`` (row 0 is y = 1);
-    heights are scaled to pixels. The radius ``f(y)`` lies between 0.10 and 0.15 of the width.
+    heights are scaled to pixels. The radius ``f(y)`` lies between 0.107 and 0.283 of the width,
+    ``f(y) = 0.15 - 0.1 y (6y + 1)^2 (y - 1)^2 (3y - 2)``, the profile of the vase in Quéau et
+    al.'s normal-integration data (an earlier version had ``(3y - 2)^2``, a recalled formula that
+    made a neck 0.01 wide).
     """
     size = _check_size(size)
     x, y = pixel_grid((size, size))

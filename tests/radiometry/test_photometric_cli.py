@@ -30,8 +30,8 @@ def test_stereo_on_the_sample_writes_outputs_and_json(run, tmp_path):
               "--out", tmp_path, "--json")
     assert res.exit_code == 0, res.stderr
     summary = json.loads(res.stdout)
-    assert summary["pixels_solved"] == 3178 and summary["n_images"] == 12
-    # The robust method on the sample measures 1.79 deg (least squares 9.96 deg).
+    assert summary["pixels_solved"] == 6288 and summary["n_images"] == 12
+    # The robust method on the sample measures 1.68 deg (least squares 10.05 deg).
     assert summary["mean_angular_error_deg"] < 2.5
     n = np.load(tmp_path / "normals.npy")
     assert n.dtype == np.float32 and n.shape == (128, 128, 3)
@@ -50,7 +50,7 @@ def test_stereo_from_image_files_with_a_light_file(run, tmp_path):
               "--intensities", SAMPLE / "light_intensities.txt", "--mask", SAMPLE / "mask.png",
               "--truth", SAMPLE / "normal_gt.npy", "--out", tmp_path, "--json")
     assert res.exit_code == 0, res.stderr
-    assert json.loads(res.stdout)["mean_angular_error_deg"] == pytest.approx(9.96, abs=0.05)
+    assert json.loads(res.stdout)["mean_angular_error_deg"] == pytest.approx(10.05, abs=0.05)
 
 
 def test_integrate_command(run, tmp_path):
@@ -59,7 +59,7 @@ def test_integrate_command(run, tmp_path):
               "--truth", SAMPLE / "height_gt.npy", "--out", out, "--json")
     assert res.exit_code == 0, res.stderr
     summary = json.loads(res.stdout)
-    assert summary["rmse_px"] < 0.45 and out.is_file()  # measured 0.373 px (steep rim)
+    assert summary["rmse_px"] < 0.45 and out.is_file()  # measured 0.384 px (steep rim)
     res = run("photometric", "integrate", SAMPLE / "normal_gt.npy", "--method", "fft",
               "--spacing", "0.1mm", "--out", out, "--json")
     assert res.exit_code == 0 and "height_range_m" in json.loads(res.stdout)

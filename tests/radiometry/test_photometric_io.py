@@ -24,7 +24,7 @@ def test_bundled_sample_reads_with_its_truth():
     assert ds.images.dtype == np.uint16 and ds.images.shape == (12, 128, 128, 3)
     assert ds.lights.shape == (12, 3) and ds.intensities.shape == (12, 3)
     np.testing.assert_allclose(np.linalg.norm(ds.lights, axis=1), 1.0, atol=1e-8)
-    assert ds.mask.dtype == bool and ds.mask.sum() == 3178
+    assert ds.mask.dtype == bool and ds.mask.sum() == 6288
     assert ds.normals_gt.shape == (128, 128, 3) and ds.normals_gt.dtype == np.float32
     assert ds.to_dict()["n_images"] == 12 and ds.shape == (128, 128)
 

@@ -33,6 +33,24 @@ def test_vase_analytic_normals_agree_with_finite_differences() -> None:
     assert np.median(ang) < 0.5  # central differences on a smooth surface: O(h^2)
 
 
+@pytest.mark.shared_data
+def test_vase_profile_is_queaus_vase() -> None:
+    """The radius per row of our vase against the half-width of the mask of Quéau's vase.mat."""
+    import scipy.io
+
+    from tests.conftest import shared_path
+
+    d = scipy.io.loadmat(shared_path("photometric", "queau_vase", "vase.mat"))
+    m = d["mask"] > 0
+    rows = np.flatnonzero(m.any(axis=1))
+    theirs = m[rows].sum(axis=1) / 2.0
+    ours = R.vase_scene(len(rows)).mask.sum(axis=1) / 2.0  # same number of rows, row 0 = top
+    r = np.corrcoef(ours, theirs)[0, 1]
+    assert r > 0.995, r  # measured 0.9997 with the analytic profile; (3y - 2)^2 gave -0.84
+    scale = np.median(theirs / np.maximum(ours, 1e-9))
+    assert np.abs(theirs - scale * ours).max() < 3.0  # px: the mask's own pixel steps
+
+
 def test_colour_intensities_and_albedo_broadcast() -> None:
     sc = R.sphere_scene(32)
     r = R.render(sc, [[0, 0, 1], [1, 0, 1]], [[1, 0.5, 0.25], [1, 1, 1]], albedo=[0.2, 0.4, 0.8])

@@ -72,16 +72,16 @@ def test_sphere_errors_are_pinned(scene_name, light_name, method) -> None:
 @pytest.mark.slow
 def test_vase_ikeuchi_horn_errors_are_pinned() -> None:
     for light, (depth, std, grad, ang) in [
-        (FRONT, (0.642, 0.845, 0.080, 3.04)),
-        (OBLIQUE, (0.966, 1.186, 0.168, 4.58)),
+        (FRONT, (0.927, 1.050, 0.088, 3.31)),
+        (OBLIQUE, (1.151, 1.514, 0.170, 4.28)),
     ]:
         _, err = _run(R.vase_scene(96), light, "ikeuchi-horn")
         assert err.mean_depth_error_px == pytest.approx(depth, rel=0.15)
         assert err.std_depth_error_px == pytest.approx(std, rel=0.15)
         assert err.mean_gradient_error == pytest.approx(grad, rel=0.15)
         assert err.mean_angular_error_deg == pytest.approx(ang, rel=0.15)
-        # integrating the TRUE vase normals already errs by 0.57 px (steep walls): the floor
-        assert err.depth_floor_px == pytest.approx(0.570, rel=0.05)
+        # integrating the TRUE vase normals errs by 0.017 px: the floor of the integrator
+        assert err.depth_floor_px == pytest.approx(0.017, abs=0.005)
 
 
 def test_explicit_update_of_the_1981_paper_also_converges() -> None:
@@ -131,12 +131,12 @@ def test_with_noise_strips_accumulate_error_and_ikeuchi_horn_does_not() -> None:
 
 def test_strips_from_several_singular_points_cover_the_vase() -> None:
     # The vase (light at the viewer) has singular points on its axis wherever f'(y) = 0;
-    # strips from the convex ones: measured coverage 0.69, median 1.76 deg, mean 6.3 deg
-    # (errors accumulate towards the silhouette); one seed alone covers 0.9 %.
+    # strips from the convex ones: measured coverage 0.946, median 0.06 deg, mean 5.3 deg
+    # (errors accumulate towards the silhouette); one seed alone covers 0.825.
     res, err = _run(R.vase_scene(96), FRONT, "strips")
     assert len(res.info["singular_points_xy"]) == 2
-    assert err.coverage == pytest.approx(0.69, abs=0.05)
-    assert err.median_angular_error_deg == pytest.approx(1.76, rel=0.2)
+    assert err.coverage == pytest.approx(0.946, abs=0.03)
+    assert err.median_angular_error_deg < 0.25
     assert res.height is None  # two seeds: unrelated height constants
     _, one = _run(R.vase_scene(96), FRONT, "strips", seeds=1)
-    assert one.coverage < 0.05
+    assert one.coverage < err.coverage - 0.08  # the second seed reaches the other bulge
