@@ -4,11 +4,13 @@
 sample sets are available after a plain ``pip install .``; every other package is discovered.
 """
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, find_packages, setup
 
 PACKAGES = find_packages(include=["optics*", "calibration*", "radiometry*", "camoptics", "camoptics.*"])
+# every folder under data/ is a (namespace) package of data files, so setuptools ships it
+# without warning that a data folder looks like a package it was not told about
 DATA_PACKAGES = ["camoptics_data"] + [
-    "camoptics_data." + p for p in find_packages(where="data")
+    "camoptics_data." + p for p in find_namespace_packages(where="data")
 ]
 
 setup(
@@ -16,6 +18,7 @@ setup(
     package_dir={"camoptics_data": "data"},
     package_data={
         "": ["py.typed"],
-        "camoptics_data": ["*.csv", "*.md", "*.json", "*.yaml", "*/*", "*/*/*", "*/*/*/*"],
+        "camoptics_data": ["*.csv", "*.md", "*.json", "*.yaml"],
+        **{p: ["*"] for p in DATA_PACKAGES[1:]},
     },
 )
