@@ -1,0 +1,115 @@
+"""Initialisation of the rig solve: each camera on its own (intrinsics and per-view board poses),
+and the maximum spanning tree of the camera graph that chains the cameras through shared frames
+(steps 1 and 2 of :func:`calibration.rig.calibrate_rig`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calibration.models import CameraModel
+from calibration.rig.observations import CameraObservations
+from calibration.rig.transforms import _T
+
+
+@dataclass
+class _Init:
+    model: CameraModel
+    poses: dict[str, NDArray[np.float64]]
+    free: NDArray[np.bool_]  # per intrinsic parameter (model.param_names)
+    outliers: dict[str, NDArray[np.int64]]  # frame key -> point ids rejected by the mono solve
+    warnings: tuple[str, ...] = ()
+
+
+def _init_single(obs: CameraObservations, object_points: NDArray[np.float64]) -> _Init:
+    """Intrinsics and per-view ``T_cam_board`` for one camera, from calib-solve's
+    :func:`calibration.intrinsics.calibrate` (its outlier rejection, equidistant fisheye seed and
+    fold check); the parameters it had to fix stay fixed in the joint solve."""
+    from calibration.detect import Detection
+
+    keys = list(obs.views)
+    if obs.initial is not None:
+        model = obs.initial
+        poses = {}
+        for k in keys:
+            ids, px = obs.views[k]
+            if ids.size >= 4:
+                poses[k] = _solve_pnp(model, object_points[ids], px)
+        return _Init(model, poses, np.ones(len(model.param_names), bool), {})
+    from calibration.intrinsics import calibrate
+
+    dets = [
+        Detection(source=k, frame=None, image_size=obs.image_size, image_points=px,
+                  object_points=object_points[ids], ids=ids, detector="given")
+        for k, (ids, px) in obs.views.items()
+    ]  # fmt: skip
+    try:
+        cal = calibrate(dets, model=obs.lens_model, image_size=obs.image_size)
+    except ValueError as exc:
+        raise ValueError(f"camera {obs.name}: {exc}") from None
+    model = cal.model
+    poses = dict(zip(cal.view_names, cal.T_cam_board, strict=True))
+    for k in keys:  # views the mono solve skipped still get a pose when they can
+        ids, px = obs.views[k]
+        if k not in poses and ids.size >= 4:
+            try:
+                poses[k] = _solve_pnp(model, object_points[ids], px)
+            except ValueError:
+                pass
+    out = {
+        k: ids[~m] for k, ids, m in zip(cal.view_names, cal.point_ids, cal.inliers, strict=True)
+        if (~m).any()
+    }  # fmt: skip
+    free = np.array([n in cal.param_names for n in model.param_names])
+    return _Init(model, poses, free, out, tuple(cal.warnings))
+
+
+def _solve_pnp(
+    model: CameraModel, obj: NDArray[np.float64], img: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``T_cam_board`` from a known camera model (undistort to normalised coordinates first)."""
+    import cv2
+
+    xy = model.pixels_to_normalised(img)
+    ok = np.all(np.isfinite(xy), axis=1)
+    good, rv, tv = cv2.solvePnP(obj[ok], xy[ok], np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not good:
+        raise ValueError("solvePnP failed on a board view")
+    return _T(rv.ravel(), tv.ravel())
+
+
+def _spanning_tree(
+    names: Sequence[str], frames: Sequence[set[str]], reference: int
+) -> list[tuple[int, int]]:
+    """Maximum spanning tree (Prim) of the camera graph rooted at ``reference``; edge weight =
+    number of shared frames. Raises naming each camera that shares no frame with the rest."""
+    n = len(names)
+    W = np.array([[len(frames[i] & frames[j]) if i != j else 0 for j in range(n)] for i in range(n)])
+    lonely = [names[i] for i in range(n) if n > 1 and W[i].sum() == 0]
+    if lonely:
+        raise ValueError(
+            f"camera {', '.join(lonely)} never sees the board in the same frame as any other "
+            f"camera, so it cannot be placed in the rig; expected at least one shared frame "
+            f"(frames seen: " + "; ".join(f"{names[i]}: {len(frames[i])}" for i in range(n)) + ")"
+        )
+    in_tree = {reference}
+    edges: list[tuple[int, int]] = []
+    while len(in_tree) < n:
+        best = (0, -1, -1)
+        for i in in_tree:
+            for j in range(n):
+                if j not in in_tree and W[i, j] > best[0]:
+                    best = (int(W[i, j]), i, j)
+        if best[1] < 0:
+            apart = [names[j] for j in range(n) if j not in in_tree]
+            raise ValueError(
+                f"cameras {', '.join(apart)} share frames only among themselves, never with "
+                f"{names[reference]}'s group; expected a connected camera graph"
+            )
+        edges.append((best[1], best[2]))
+        in_tree.add(best[2])
+    return edges
