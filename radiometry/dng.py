@@ -40,7 +40,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DngMosaic", "read_dng_mosaic"]
+__all__ = ["DngMosaic", "camera_from_srgb", "merged_tags", "read_dng_mosaic"]
+
+# CIE XYZ (D65) from linear sRGB, IEC 61966-2-1 (the xyz_rgb table of dcraw); used only to
+# turn a DNG ColorMatrix (XYZ -> camera) into camera-from-sRGB, as LibRaw does.
+_XYZ_FROM_SRGB = np.array(
+    [[0.412453, 0.357580, 0.180423], [0.212671, 0.715160, 0.072169], [0.019334, 0.119193, 0.950227]]
+)
 
 #: TIFF/EP PhotometricInterpretation of a colour filter array.
 _CFA = 32803
@@ -114,16 +120,45 @@ def _raw_page(tif: Any) -> Any | None:
     return None
 
 
-def _tag_dict(tif: Any, page: Any) -> dict[str, Any]:
+def merged_tags(pages: Any) -> dict[str, Any]:
+    """The tags of several IFDs (tifffile pages) by name, the EXIF IFD's spread in; first wins."""
     tags: dict[str, Any] = {}
-    for p in (page, tif.pages[0]):
-        for tag in p.tags.values():
+    for page in pages:
+        for tag in page.tags.values():
             if tag.name == "ExifTag" and isinstance(tag.value, dict):
                 for k, v in tag.value.items():
                     tags.setdefault(k, v)
             else:
                 tags.setdefault(tag.name, tag.value)
     return tags
+
+
+def camera_from_srgb(tags: dict[str, Any]) -> NDArray[np.float64] | None:
+    """Camera RGB from linear sRGB (rows not normalised) from the DNG colour tags, or ``None``.
+
+    Camera from XYZ is ``AB CC CM`` [1]_ (chapter 6): AnalogBalance (diagonal), and the
+    CameraCalibrationN and ColorMatrixN of one calibration illuminant (D65, code 21, when there
+    is one, else the last present), times XYZ from sRGB.
+    """
+    found = []
+    for n in (1, 2, 3):
+        v = tags.get(f"ColorMatrix{n}")
+        cm = None if v is None else _rationals(v, 9)
+        if cm is not None:
+            found.append((tags.get(f"CalibrationIlluminant{n}"), n, cm.reshape(3, 3)))
+    if not found:
+        return None
+    d65 = [f for f in found if f[0] == 21]
+    _, n, cam_xyz = d65[0] if d65 else found[-1]
+    v = tags.get(f"CameraCalibration{n}")
+    cc = None if v is None else _rationals(v, 9)
+    if cc is not None:
+        cam_xyz = cc.reshape(3, 3) @ cam_xyz
+    v = tags.get("AnalogBalance")
+    ab = None if v is None else _rationals(v, 3)
+    if ab is not None and np.all(ab > 0):
+        cam_xyz = np.diag(ab) @ cam_xyz
+    return cam_xyz @ _XYZ_FROM_SRGB
 
 
 def _pattern(tags: dict[str, Any]) -> NDArray[np.int64] | None:
@@ -152,12 +187,8 @@ def _black(tags: dict[str, Any]) -> NDArray[np.float64] | None:
     dim = tuple(int(x) for x in _floats(tags.get("BlackLevelRepeatDim", (1, 1))))
     if dim not in ((1, 1), (2, 2)):
         return None
-    v = tags.get("BlackLevel", 0)
-    vals = _floats(v)
-    n = dim[0] * dim[1]
-    if vals.size == 2 * n:  # RATIONAL pairs
-        vals = vals[0::2] / vals[1::2]
-    if vals.size != n:
+    vals = _rationals(tags.get("BlackLevel", 0), dim[0] * dim[1])
+    if vals is None:
         return None
     return np.broadcast_to(vals.reshape(dim), (2, 2)).astype(np.float64).copy()
 
@@ -197,7 +228,7 @@ def read_dng_mosaic(path: str | os.PathLike[str], *, threads: int = 1) -> DngMos
                 return None
             if page.dtype.kind != "u" or page.dtype.itemsize > 2:
                 return None
-            tags = _tag_dict(tif, page)
+            tags = merged_tags((page, tif.pages[0]))
             data = page.asarray(maxworkers=max(1, int(threads)))
             compression = int(page.compression)
     except Exception:  # corrupt or unusual TIFF structure, a codec imagecodecs lacks: LibRaw

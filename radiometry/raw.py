@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from radiometry.dng import camera_from_srgb, merged_tags, read_dng_mosaic
+
 # LibRaw's OpenMP thread pool does not survive fork(): a process that ran a LibRaw demosaic
 # (AHD, VNG, ...) and then forks batch workers deadlocks in them (measured here; rawpy warns about
 # it). With one OpenMP thread there is no pool, and batches parallelise over processes anyway.
@@ -71,13 +73,6 @@ OPENCV_DEMOSAIC = ("bilinear", "ea")
 LIBRAW_DEMOSAIC = ("vng", "ppg", "ahd", "dcb", "dht", "aahd", "linear")
 DEMOSAIC_METHODS = ("half", *OPENCV_DEMOSAIC, *LIBRAW_DEMOSAIC)
 COLOURS = ("camera", "xyz", "srgb-linear")
-
-# CIE XYZ (D65) from linear sRGB, IEC 61966-2-1 (the xyz_rgb table of dcraw [1]); used only to
-# turn a DNG ColorMatrix (XYZ -> camera) into LibRaw's rgb_cam (camera -> sRGB).
-_XYZ_FROM_SRGB = np.array(
-    [[0.412453, 0.357580, 0.180423], [0.212671, 0.715160, 0.072169], [0.019334, 0.119193, 0.950227]]
-)
-
 
 @dataclass(frozen=True)
 class Exif:
@@ -282,16 +277,8 @@ def _tiff_tags(path: Path) -> dict[str, Any]:
     try:
         import tifffile
 
-        tags: dict[str, Any] = {}
         with tifffile.TiffFile(path) as tif:
-            for page in tif.pages:
-                for tag in page.tags.values():
-                    if tag.name == "ExifTag" and isinstance(tag.value, dict):
-                        for k, v in tag.value.items():
-                            tags.setdefault(k, v)
-                    else:
-                        tags.setdefault(tag.name, tag.value)
-        return tags
+            return merged_tags(tif.pages)
     except Exception:  # not a TIFF container (CR3, RAF...): LibRaw's metadata is all we have
         return {}
 
@@ -358,44 +345,6 @@ def _wb(v: ArrayLike, colours: str) -> tuple[float, float, float] | None:
     return (float(rgb[0] / rgb[1]), 1.0, float(rgb[2] / rgb[1]))
 
 
-def _dng_matrix(v: Any, n: int) -> NDArray[np.float64] | None:
-    if v is None:
-        return None
-    vals = np.asarray(v, dtype=float).ravel()
-    if vals.size == 2 * n * n:  # rationals flattened as (num, den) pairs
-        if np.any(vals[1::2] == 0):
-            return None
-        vals = vals[0::2] / vals[1::2]
-    return vals.reshape(n, n) if vals.size == n * n else None
-
-
-def _dng_cam_rgb(tags: dict[str, Any]) -> NDArray[np.float64] | None:
-    """Camera from linear sRGB (not normalised) from the DNG colour tags, or ``None``.
-
-    Camera from XYZ is ``AB CC CM`` [3]: AnalogBalance (diagonal), the CameraCalibrationN and
-    ColorMatrixN of one calibration illuminant (D65, 21, when there is one, else the last).
-    """
-    found = []
-    for n in (1, 2, 3):
-        cm = _dng_matrix(tags.get(f"ColorMatrix{n}"), 3)
-        if cm is not None:
-            found.append((tags.get(f"CalibrationIlluminant{n}"), n, cm))
-    if not found:
-        return None
-    d65 = [f for f in found if f[0] == 21]
-    _, n, cam_xyz = d65[0] if d65 else found[-1]
-    cc = _dng_matrix(tags.get(f"CameraCalibration{n}"), 3)
-    if cc is not None:
-        cam_xyz = cc @ cam_xyz
-    ab = tags.get("AnalogBalance")
-    if ab is not None:
-        a = np.asarray(ab, dtype=float).ravel()
-        a = a[0::2] / a[1::2] if a.size == 6 and np.all(a[1::2] != 0) else a
-        if a.size == 3 and np.all(a > 0):
-            cam_xyz = np.diag(a) @ cam_xyz
-    return cam_xyz @ _XYZ_FROM_SRGB
-
-
 def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
     """Camera -> linear sRGB from the DNG ColorMatrix tags, as dcraw's ``cam_xyz_coeff`` [1].
 
@@ -403,7 +352,7 @@ def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
     preferred, else the last one present. The rows of camera-from-sRGB are normalised to sum 1
     (so that sRGB white gives unit camera values, i.e. after white balance), then inverted.
     """
-    cam_rgb = _dng_cam_rgb(tags)
+    cam_rgb = camera_from_srgb(tags)
     if cam_rgb is None:
         return None
     return np.linalg.pinv(cam_rgb / cam_rgb.sum(axis=1, keepdims=True))
@@ -411,7 +360,7 @@ def _dng_color_matrix(tags: dict[str, Any]) -> NDArray[np.float64] | None:
 
 def _dng_daylight(tags: dict[str, Any]) -> NDArray[np.float64] | None:
     """dcraw's ``pre_mul`` for a DNG: 1 / row sums of camera-from-sRGB (sRGB white -> equal)."""
-    cam_rgb = _dng_cam_rgb(tags)
+    cam_rgb = camera_from_srgb(tags)
     if cam_rgb is None:
         return None
     sums = cam_rgb.sum(axis=1)
@@ -511,7 +460,6 @@ def _libraw_indices(pattern: str) -> tuple[tuple[int, ...], ...]:
 def _dng_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, NDArray[np.uint16], str] | None:
     """RawInfo and visible mosaic of a DNG read by :mod:`radiometry.dng`, or ``None`` (use LibRaw)."""
     from calibration.batch import default_workers, in_worker
-    from radiometry.dng import read_dng_mosaic
 
     m = read_dng_mosaic(path, threads=1 if in_worker() else default_workers())
     if m is None:
