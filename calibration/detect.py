@@ -34,7 +34,7 @@ import pickle
 import select
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -383,6 +383,15 @@ def _coarse(grey: NDArray[np.uint8], max_side: int) -> tuple[NDArray[np.uint8], 
     return small, 1.0 / f
 
 
+def _sb_copies(grey: NDArray[np.uint8], st: DetectionSettings) -> Iterator[tuple[NDArray[np.uint8], float]]:
+    """The copies the SB detector searches, coarsest first; each is made only when reached."""
+    if st.coarse_side_px > 0 and max(grey.shape[:2]) > st.max_side_px:
+        coarse = _coarse(grey, min(st.coarse_side_px, st.max_side_px))
+        if coarse is not None:
+            yield coarse
+    yield _reduced(grey, st.max_side_px)
+
+
 def _find_chessboard(
     grey: NDArray[np.uint8], board: Chessboard, st: DetectionSettings
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], str, float] | None:
@@ -390,24 +399,17 @@ def _find_chessboard(
 
     found = None
     name = ""
-    levels: list[tuple[NDArray[np.uint8], float] | None] = []
-    coarse = (
-        _coarse(grey, min(st.coarse_side_px, st.max_side_px))
-        if st.coarse_side_px > 0 and max(grey.shape[:2]) > st.max_side_px
-        else None
-    )
-    if coarse is not None:
-        levels.append(coarse)
-    levels.append(None)  # the max_side_px copy, made only when needed
-    for level in levels:
-        small, s = level if level is not None else _reduced(grey, st.max_side_px)
-        if st.detector in ("auto", "sb"):
+    if st.detector in ("auto", "sb"):
+        for copy in _sb_copies(grey, st):  # ends on the max_side_px copy the classic one uses
+            small, s = copy
             ok, c = cv2.findChessboardCornersSB(
                 small, board.pattern_size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE
             )
             if ok:
                 found, name = c, "sb"
                 break
+    else:
+        small, s = _reduced(grey, st.max_side_px)
     if found is None and st.detector in ("auto", "classic"):
         flags = (
             cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
@@ -707,6 +709,11 @@ def _video_frames(path: Path, max_frames: int) -> Any:
         cap.release()
 
 
+def _sb_in_process(board: Board, st: DetectionSettings) -> bool:
+    """Whether the search starts with SB in this process (see :func:`_bounded_detect`)."""
+    return isinstance(board, Chessboard) and st.detector in ("auto", "sb")
+
+
 def _bounded_detect(
     grey: NDArray[np.uint8],
     board: Board,
@@ -731,7 +738,7 @@ def _bounded_detect(
     _DetectTimeoutError
         When the bounded part is late.
     """
-    if isinstance(board, Chessboard) and st.detector in ("auto", "sb"):
+    if _sb_in_process(board, st):
         d = detect(grey, board, replace(st, detector="sb"), source=source, frame=frame)
         if d is not None or st.detector == "sb":
             return d
@@ -798,7 +805,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
         tried = 1
         size = None
         try:
-            if isinstance(board, Chessboard) and st.detector != "classic":
+            if _sb_in_process(board, st):
                 grey = read_grey(path)
                 size = (grey.shape[1], grey.shape[0])
                 d = _bounded_detect(grey, board, st, source=str(path))
