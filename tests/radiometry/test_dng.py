@@ -13,6 +13,22 @@ from radiometry.dng import read_dng_mosaic
 from tests.conftest import shared_path
 
 
+def _ifd0_tags(model: str) -> list[tuple]:
+    """The DNG version, names and colour tags (IFD 0 of a DNG)."""
+    return [
+        (50706, 1, 4, (1, 4, 0, 0), True),  # DNGVersion
+        (50707, 1, 4, (1, 1, 0, 0), True),  # DNGBackwardVersion
+        (271, 2, 0, "Camoptics", True),  # Make
+        (272, 2, 0, model, True),  # Model
+        (50708, 2, 0, f"Camoptics {model}", True),  # UniqueCameraModel
+        # ColorMatrix1 (XYZ -> camera) of colorchart.dng, calibrated under D65
+        (50721, 10, 9, (6461, 10000, -1164, 10000, -857, 10000, -3825, 10000, 11597, 10000,
+                        2534, 10000, -416, 10000, 1540, 10000, 6039, 10000), True),
+        (50778, 3, 1, 21, True),  # CalibrationIlluminant1 = D65
+        (50728, 5, 3, (500, 1000, 1000, 1000, 700, 1000), True),  # AsShotNeutral
+    ]
+
+
 def _write_dng(
     path: Path,
     codes: np.ndarray,
@@ -29,21 +45,12 @@ def _write_dng(
     import tifffile
 
     tags = [
-        (50706, 1, 4, (1, 4, 0, 0), True),  # DNGVersion
-        (50707, 1, 4, (1, 1, 0, 0), True),  # DNGBackwardVersion
-        (271, 2, 0, "Camoptics", True),  # Make
-        (272, 2, 0, "Synthetic DNG", True),  # Model
-        (50708, 2, 0, "Camoptics Synthetic DNG", True),  # UniqueCameraModel
+        *_ifd0_tags("Synthetic DNG"),
         (33421, 3, 2, (2, 2), True),  # CFARepeatPatternDim
         (33422, 1, 4, pattern, True),  # CFAPattern
         (50713, 3, 2, black_dim, True),  # BlackLevelRepeatDim
         (50714, 4, len(black), black, True),  # BlackLevel
         (50717, 4, 1, white, True),  # WhiteLevel
-        # ColorMatrix1 (XYZ -> camera) of colorchart.dng, calibrated under D65
-        (50721, 10, 9, (6461, 10000, -1164, 10000, -857, 10000, -3825, 10000, 11597, 10000,
-                        2534, 10000, -416, 10000, 1540, 10000, 6039, 10000), True),
-        (50778, 3, 1, 21, True),  # CalibrationIlluminant1 = D65
-        (50728, 5, 3, (500, 1000, 1000, 1000, 700, 1000), True),  # AsShotNeutral
     ]
     if active is not None:
         tags.append((50829, 4, 4, active, True))
@@ -211,17 +218,7 @@ def test_analog_balance_and_camera_calibration_enter_the_colour_matrix_as_in_lib
 def test_raw_in_a_subifd_behind_a_preview_as_cameras_write_it(tmp_path, codes):
     import tifffile
 
-    ifd0 = [
-        (50706, 1, 4, (1, 4, 0, 0), True),
-        (50707, 1, 4, (1, 1, 0, 0), True),
-        (271, 2, 0, "Camoptics", True),
-        (272, 2, 0, "Sub", True),
-        (50708, 2, 0, "Camoptics Sub", True),
-        (50721, 10, 9, (6461, 10000, -1164, 10000, -857, 10000, -3825, 10000, 11597, 10000,
-                        2534, 10000, -416, 10000, 1540, 10000, 6039, 10000), True),
-        (50778, 3, 1, 21, True),
-        (50728, 5, 3, (500, 1000, 1000, 1000, 700, 1000), True),
-    ]
+    ifd0 = _ifd0_tags("Sub")
     raw = [(33421, 3, 2, (2, 2), True), (33422, 1, 4, (0, 1, 1, 2), True), (50714, 4, 1, (256,), True),
            (50717, 4, 1, 16000, True)]
     p = tmp_path / "sub.dng"
