@@ -2,9 +2,14 @@
 
 ``data/`` is installed as the resource package ``camoptics_data`` so that the bundled tables and
 sample sets are available after a plain ``pip install .``; every other package is discovered.
+
+One optional C extension, ``_camoptics_radc`` (the Kodak DC50 stream decoder of
+``radiometry/kdc.py``), is built when a C compiler is present; without one the install still
+succeeds and LibRaw decodes those files. It is a top-level module so that an installed build is
+also found by a source checkout on ``sys.path`` (the tests run from the checkout).
 """
 
-from setuptools import find_namespace_packages, find_packages, setup
+from setuptools import Extension, find_namespace_packages, find_packages, setup
 
 PACKAGES = find_packages(include=["optics*", "calibration*", "radiometry*", "camoptics", "camoptics.*"])
 # every folder under data/ is a (namespace) package of data files, so setuptools ships it
@@ -14,6 +19,7 @@ DATA_PACKAGES = ["camoptics_data"] + [
 ]
 
 setup(
+    ext_modules=[Extension("_camoptics_radc", sources=["radiometry/_radc.c"], optional=True)],
     packages=PACKAGES + DATA_PACKAGES,
     package_dir={"camoptics_data": "data"},
     package_data={

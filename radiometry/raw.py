@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from radiometry.dng import camera_from_srgb, merged_tags, read_dng_mosaic
+from radiometry.kdc import read_kdc_mosaic
 
 # LibRaw's OpenMP thread pool does not survive fork(): a process that ran a LibRaw demosaic
 # (AHD, VNG, ...) and then forks batch workers deadlocks in them (measured here; rawpy warns about
@@ -321,9 +322,20 @@ def _read_exif(other: Any, tags: dict[str, Any]) -> Exif:
     ts = None
     if other is not None and other.timestamp is not None and other.timestamp.year > 1970:
         ts = other.timestamp.isoformat()
-    elif tags.get("DateTimeOriginal"):
-        ts = str(tags["DateTimeOriginal"])
+    else:  # LibRaw's order: DateTimeOriginal, else the IFD's DateTime; in LibRaw's ISO format
+        stamp = tags.get("DateTimeOriginal") or tags.get("DateTime")
+        ts = _iso_datetime(str(stamp)) if stamp else None
     return Exif(timestamp=ts, **fields)
+
+
+def _iso_datetime(stamp: str) -> str:
+    """EXIF ``YYYY:MM:DD HH:MM:SS`` -> ISO 8601 ``YYYY-MM-DDTHH:MM:SS`` (anything else as is)."""
+    import datetime
+
+    try:
+        return datetime.datetime.strptime(stamp.strip().rstrip("\x00"), "%Y:%m:%d %H:%M:%S").isoformat()
+    except ValueError:
+        return stamp
 
 
 def _matrix_or_none(m: ArrayLike, rows: int = 3) -> tuple[tuple[float, ...], ...] | None:
@@ -423,6 +435,12 @@ def _info(raw: Any, path: Path, white_level: float | str | None = None) -> RawIn
         if dng is not None:
             cm = _matrix_or_none(dng)
             cm_src = "DNG ColorMatrixN"
+    if cm is None and "kodak" in str(tags.get("Make", "")).lower():
+        from radiometry import kdc
+
+        kodak = kdc.color_matrix(path)
+        if kodak is not None:
+            cm, cm_src = _matrix_or_none(kodak), kdc.MATRIX_SOURCE
     h, w = raw.raw_image_visible.shape[:2]
     make = str(tags.get("Make", "") or "").strip()
     model = str(tags.get("Model", tags.get("UniqueCameraModel", "")) or "").strip()
@@ -496,19 +514,58 @@ def _dng_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, N
     return info, m.data, m.decoder
 
 
+def _kdc_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, NDArray[np.uint16], str] | None:
+    """RawInfo and mosaic of a Kodak DC50 KDC decoded by :mod:`radiometry.kdc`, or ``None``.
+
+    The RawInfo is the one LibRaw's path gives (tests/radiometry/test_kdc.py compares them):
+    LibRaw's model table has unit white-balance multipliers and ISO 84 for the DC50.
+    """
+    from radiometry import kdc
+
+    m = read_kdc_mosaic(path)
+    if m is None:
+        return None
+    white, white_src = _resolve_white(m.white, white_level, m.data, "cfa")
+    tags = dict(m.tags)
+    tags.setdefault("ISOSpeedRatings", kdc.ISO)
+    info = RawInfo(
+        path=str(path),
+        make=str(tags.get("Make", "") or "").strip(),
+        model=str(tags.get("Model", "") or "").strip(),
+        kind="cfa",
+        cfa_pattern=m.pattern,
+        pattern_indices=_libraw_indices(m.pattern),
+        black_levels=(0.0, 0.0, 0.0, 0.0),
+        white_level=white,
+        white_level_source=white_src,
+        camera_wb=(1.0, 1.0, 1.0),
+        daylight_wb=(1.0, 1.0, 1.0),
+        color_matrix=None if m.color_matrix is None else _matrix_or_none(m.color_matrix),
+        color_matrix_source=kdc.MATRIX_SOURCE if m.color_matrix is not None else "none",
+        rgb_xyz_matrix=None,
+        size=(int(m.data.shape[1]), int(m.data.shape[0])),
+        planes=1,
+        exif=_read_exif(None, tags),
+    )
+    return info, m.data, m.decoder
+
+
 @contextlib.contextmanager
 def _source(
     path: str | os.PathLike[str], white_level: float | str | None = None, *, libraw: bool = False
 ) -> Iterator[tuple[RawInfo, NDArray[Any], Any, str]]:
     """``(info, visible mosaic, LibRaw handle or None, decoder)`` of a raw file.
 
-    DNGs that :func:`radiometry.dng.read_dng_mosaic` handles are read without LibRaw (its
-    unpack is most of a decode's time); everything else, and ``libraw=True`` (LibRaw's demosaic
-    needs its handle), goes through rawpy. The mosaic is only valid inside the ``with`` block.
+    DNGs that :func:`radiometry.dng.read_dng_mosaic` handles and Kodak DC50 KDCs that
+    :func:`radiometry.kdc.read_kdc_mosaic` handles are read without LibRaw (its unpack is most
+    of a decode's time); everything else, and ``libraw=True`` (LibRaw's demosaic needs its
+    handle), goes through rawpy. The mosaic is only valid inside the ``with`` block.
     """
     p = Path(path)
     if not libraw and p.is_file():
-        fast = _dng_source(p, white_level)
+        # formats read without LibRaw, by suffix; a reader returns None for what it cannot read
+        reader = {".dng": _dng_source, ".kdc": _kdc_source}.get(p.suffix.lower())
+        fast = reader(p, white_level) if reader is not None else None
         if fast is not None:
             info, vis, decoder = fast
             yield info, vis, None, decoder

@@ -10,6 +10,7 @@ import pytest
 
 from radiometry import raw as R  # noqa: N812
 from radiometry.dng import read_dng_mosaic
+from radiometry.kdc import have_decoder as kdc_have_decoder
 from tests.conftest import shared_path
 
 
@@ -177,13 +178,17 @@ def test_blackmagic_lossy_jpeg_tiles_agree_with_libraw_within_one_code():
 
 @pytest.mark.shared_data
 @pytest.mark.parametrize(
-    "folder,name",
-    [("kodak_dc50_kdc", "RAW_KODAK_DC50.KDC"), ("nikon_uncompressed_nef", "Nikon_uncompressed.nef")],
+    "folder,name,decoder",
+    [
+        # the DC50 has its own decoder (radiometry.kdc, tests/radiometry/test_kdc.py) when built
+        ("kodak_dc50_kdc", "RAW_KODAK_DC50.KDC", "camoptics RADC" if kdc_have_decoder() else "LibRaw"),
+        ("nikon_uncompressed_nef", "Nikon_uncompressed.nef", "LibRaw"),
+    ],
 )
-def test_other_raw_formats_go_through_libraw(folder, name):
+def test_other_raw_formats_are_not_read_as_dngs(folder, name, decoder):
     p = shared_path("raw", folder, name)
     assert read_dng_mosaic(p) is None
-    assert "LibRaw" in R.decode_raw(p, demosaic_method="half").steps["decoder"]
+    assert decoder in R.decode_raw(p, demosaic_method="half").steps["decoder"]
 
 
 def _worker_flag(_: int) -> bool:

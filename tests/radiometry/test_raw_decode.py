@@ -148,8 +148,10 @@ def test_srgb_linear_matches_libraw_srgb() -> None:
 
 
 def test_no_matrix_refuses_colour_conversion() -> None:
+    # the scanner NEF has no matrix at all (the KDC has one: tag 37400, tests/radiometry/test_kdc.py)
+    assert R.read_raw_info(scanner()).color_matrix is None
     with pytest.raises(ValueError, match="needs a camera matrix"):
-        R.decode_raw(kdc(), colour="srgb-linear")
+        R.decode_raw(scanner(), colour="srgb-linear")
 
 
 def test_grey_region_balances_the_region() -> None:
