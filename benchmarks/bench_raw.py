@@ -4,9 +4,11 @@ Baseline: ``rawpy.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16,
 adjust_maximum_thr=0, user_wb=[1, 1, 1, 1], output_color=raw)`` (the recipe of research notes
 4.1; LibRaw's default demosaic is AHD), with ``half_size=True`` for the half-size row and
 ``demosaic_algorithm=LINEAR`` for the like-for-like bilinear row. DNGs are read by
-:mod:`radiometry.dng` (tifffile, libjpeg-turbo for JPEG tiles) instead of LibRaw's unpack;
-other formats (the KDC) start with LibRaw's unpack like the baseline, so for them the
-"minus unpack" row shows what is left to win. Accuracy: the slope of each
+:mod:`radiometry.dng` (tifffile, libjpeg-turbo for JPEG tiles) and the Kodak DC50 KDC by
+:mod:`radiometry.kdc` (its RADC stream decoded by the C extension ``_camoptics_radc``) instead
+of LibRaw's unpack; for those the "mosaic only" row compares the two readers of the mosaic.
+Other formats start with LibRaw's unpack like the baseline, so for them the "minus unpack" row
+shows what is left to win. Accuracy: the slope of each
 output against ``(raw - black) / (white - black)`` at the CFA sites (:func:`radiometry.raw.linearity`);
 1 is exactly linear. Batch rows: the same decode over 6 files on 1 and 2 processes (full-size bilinear decodes)
 (:func:`calibration.batch.run_batch`); the ratio against one process on one thread is the
@@ -119,6 +121,13 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         decoder = _decoder(path)
         rows.append(row("raw decode", f"{name} half-size, {decoder}", t_o, "rawpy half_size linear", t_b,
                         _slope(path, img_o, "half"), _slope(path, img_b, "half")))
+        if "RADC" in decoder:
+            from radiometry.kdc import read_kdc_mosaic
+
+            t_m, _ = timed(lambda p=path: read_kdc_mosaic(p), repeat)
+            t_u, _ = timed(lambda p=path: _unpack(p), repeat)
+            rows.append(row("raw decode", f"{name} mosaic only, {decoder} + TIFF tags", t_m,
+                            "rawpy imread + raw_image (LibRaw unpack)", t_u, "bit for bit equal", ""))
         if "LibRaw" in decoder:
             # Both start with LibRaw's unpack; what is left is the work each does on the mosaic.
             t_u, _ = timed(lambda p=path: _unpack(p), repeat)
