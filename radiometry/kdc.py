@@ -229,9 +229,7 @@ _SUBIFDS, _EXIF_IFD = 330, 34665
 def _ifd(data: bytes, offset: int, order: str) -> dict[int, Any]:
     """The entries of the classic-TIFF IFD at ``offset``: code -> value, in tifffile's shapes
     (a single number as is, several as a tuple, rationals as flat (num, den, ...) tuples,
-    ASCII as str without its NULs, BYTE/UNDEFINED as bytes)."""
-    import struct
-
+    ASCII as str without its NULs, UNDEFINED as bytes)."""
     (n,) = struct.unpack_from(order + "H", data, offset)
     if not 0 < n < 4096 or offset + 2 + 12 * n > len(data):
         raise ValueError(f"expected a TIFF IFD at byte {offset}, got {n} entries")
