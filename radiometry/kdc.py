@@ -10,12 +10,12 @@ TIFF tags, so that a KDC never opens LibRaw.
 
 What it reproduces of LibRaw's ``kodak_radc_load_raw`` [2]_, to the bit (tests/radiometry/
 test_kdc.py compares both on the real file and on KDCs written by the tests around streams of
-random codes, which exercise every table and the 16-bit wrap-around of the predictor): the 19
-code tables (the last one chosen by the CompressedBitsPerPixel tag), the MSB-first bit reader
-without byte stuffing, the rescaling of the three planes' state by the ratio of consecutive
-6-bit quantisers, the run-length and escape codes, C's truncating integer division, the
-reconstruction of red and blue from their differences to the neighbouring greens, and the
-five-segment tone curve (in single precision, as LibRaw computes it). LibRaw's model table
+random codes, which exercise every table and wrap the 16-bit state around about 1100 times a
+frame): the 19 code tables (the last one chosen by the CompressedBitsPerPixel tag), the
+MSB-first bit reader without byte stuffing, the rescaling of the three planes' state by the
+ratio of consecutive 6-bit quantisers, the run-length and escape codes, C's truncating integer
+division, the reconstruction of red and blue from their differences to the neighbouring greens,
+and the five-segment tone curve (in single precision, as LibRaw computes it). LibRaw's model table
 supplies what the file does not say: the 768 x 512 frame, black 0, white 0x3fff, ISO 84 and unit
 white-balance multipliers. The strip is read where the SubIFD's StripOffsets says (19712 in the
 DC50's files, the offset LibRaw assumes).

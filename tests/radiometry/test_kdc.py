@@ -2,8 +2,9 @@
 
 On KDC files written here (a TIFF laid out as the DC50 writes it, around streams of random
 codes that follow the format's grammar: every code table, both escape tables, quantisers 1-63,
-and predictions that wrap around 16 bits), so no shared data is needed, and on the real
-RAW_KODAK_DC50.KDC of ../shared/data/raw.
+and about 1100 overflows of the 16-bit state per frame, counted once with an instrumented build;
+the real file has none), so no shared data is needed, and on the real RAW_KODAK_DC50.KDC of
+../shared/data/raw.
 """
 
 from __future__ import annotations
