@@ -62,15 +62,14 @@ def _one_thread(fn: Any) -> Any:
     """Run ``fn`` as a batch worker would: one tile-decoding thread, one OpenCV thread."""
     import cv2
 
-    import calibration.batch as batch
+    from calibration.batch import worker_mode
 
-    n, flag = cv2.getNumThreads(), batch._IN_WORKER
+    n = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    batch._IN_WORKER = True
     try:
-        return fn()
+        with worker_mode():
+            return fn()
     finally:
-        batch._IN_WORKER = flag
         cv2.setNumThreads(n)
 
 

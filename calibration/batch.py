@@ -13,14 +13,15 @@ Every batch command (corner detection over images, raw correction over files) go
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-__all__ = ["BatchResult", "default_workers", "failures_summary", "run_batch"]
+__all__ = ["BatchResult", "default_workers", "failures_summary", "in_worker", "run_batch", "worker_mode"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -63,6 +64,22 @@ def in_worker() -> bool:
     keeps every CPU busy with processes.
     """
     return _IN_WORKER
+
+
+@contextlib.contextmanager
+def worker_mode() -> Iterator[None]:
+    """Run the enclosed code as a batch worker would: :func:`in_worker` is true inside.
+
+    For measuring or testing a single process the way :func:`run_batch` runs its workers (one
+    tile-decoding thread, say); the previous state is restored on exit.
+    """
+    global _IN_WORKER
+    before = _IN_WORKER
+    _IN_WORKER = True
+    try:
+        yield
+    finally:
+        _IN_WORKER = before
 
 
 def _call(func: Callable[[T], R], item: T) -> tuple[R | None, str | None]:

@@ -206,6 +206,20 @@ def test_in_worker_is_true_only_in_batch_workers():
     assert not in_worker()
 
 
+def test_worker_mode_sets_and_restores_the_flag():
+    from calibration.batch import in_worker, worker_mode
+
+    with worker_mode():
+        assert in_worker()
+        with worker_mode():
+            assert in_worker()
+        assert in_worker()
+    assert not in_worker()
+    with pytest.raises(RuntimeError), worker_mode():
+        raise RuntimeError("boom")
+    assert not in_worker()
+
+
 def test_analog_balance_and_camera_calibration_enter_the_colour_matrix_as_in_libraw(tmp_path, codes):
     extra = [
         (50727, 5, 3, (1100, 1000, 1000, 1000, 900, 1000), True),  # AnalogBalance
