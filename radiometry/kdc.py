@@ -314,8 +314,9 @@ def _strip(ifds: list[dict[int, Any]]) -> tuple[int, int] | None:
         offsets = ifd.get(273)  # StripOffsets: the DC50 writes one strip
         if not isinstance(offsets, int):
             return None
-        cbpp = ifd.get(37122, (0, 1))  # CompressedBitsPerPixel; LibRaw reads its numerator
-        return offsets, int(cbpp[0])
+        # CompressedBitsPerPixel, a rational; LibRaw reads its numerator (0 when it is missing)
+        cbpp = ifd.get(37122)
+        return offsets, int(cbpp[0]) if isinstance(cbpp, tuple) and cbpp else 0
     return None
 
 

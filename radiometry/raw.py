@@ -571,8 +571,17 @@ def _source(
             yield info, vis, None, decoder
             return
     with _open(p) as raw:
-        info = _info(raw, p, white_level)
-        yield info, raw.raw_image_visible, raw, "rawpy/LibRaw unpack"
+        import rawpy
+
+        try:  # rawpy unpacks on the first metadata question: a truncated file fails here
+            info = _info(raw, p, white_level)
+            vis = raw.raw_image_visible
+        except rawpy.LibRawError as exc:
+            raise ValueError(
+                f"{p}: expected raw data LibRaw can decode, got {type(exc).__name__}: {exc!s} "
+                "(a truncated or corrupt file?)"
+            ) from None
+        yield info, vis, raw, "rawpy/LibRaw unpack"
 
 
 def read_raw_info(path: str | os.PathLike[str], *, white_level: float | str | None = None) -> RawInfo:

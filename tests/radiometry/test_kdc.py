@@ -271,6 +271,8 @@ def test_truncated_and_corrupt_streams_are_refused(tmp_path):
     # a truncated file is left to LibRaw (which reports what it finds), not decoded half-way
     path = _write_kdc(tmp_path / "short.kdc", stream[: len(stream) // 3])
     assert kdc.read_kdc_mosaic(path) is None
+    with pytest.raises(ValueError, match=r"short\.kdc: expected raw data LibRaw can decode.*truncated or corrupt"):
+        R.read_raw_info(path)  # ... which finds the end of the file: one line naming it
 
 
 def test_other_files_and_a_missing_extension_fall_back_to_libraw(tmp_path, monkeypatch):
@@ -279,6 +281,10 @@ def test_other_files_and_a_missing_extension_fall_back_to_libraw(tmp_path, monke
     assert kdc.read_kdc_mosaic(other) is None
     (tmp_path / "junk.kdc").write_bytes(b"not a tiff at all")
     assert kdc.read_kdc_mosaic(tmp_path / "junk.kdc") is None
+    good = _write_kdc(tmp_path / "good.kdc", stream).read_bytes()
+    (tmp_path / "cut.kdc").write_bytes(good[:1000])  # the SubIFD (at byte 1024) is past the end
+    assert kdc.read_kdc_mosaic(tmp_path / "cut.kdc") is None
+    assert kdc.color_matrix(tmp_path / "cut.kdc") is None
     path = _write_kdc(tmp_path / "dc50.kdc", stream)
     monkeypatch.setattr(kdc, "_extension", lambda: None)
     assert not kdc.have_decoder()
