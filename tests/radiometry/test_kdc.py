@@ -293,3 +293,28 @@ def test_other_files_and_a_missing_extension_fall_back_to_libraw(tmp_path, monke
         kdc.decode_radc(stream, 152)
     d = R.decode_raw(path, demosaic_method="half")
     assert "LibRaw" in d.steps["decoder"] and d.image.shape == (kdc.HEIGHT // 2, kdc.WIDTH // 2, 3)
+
+
+@needs_extension
+def test_garbage_never_crashes_the_extension():
+    """Memory safety of the C decoder on what a corrupt file could hold: random bytes of any
+    length, and valid streams with bytes flipped or cut, either decode or raise ValueError."""
+    rng = np.random.default_rng(7)
+    good = _random_stream(8)
+    inputs = [b"", b"\xff" * 10, bytes(100)]
+    inputs += [rng.integers(0, 256, int(n), dtype=np.uint8).tobytes() for n in rng.integers(1, 150_000, 40)]
+    for _ in range(40):
+        bad = np.frombuffer(good, np.uint8).copy()
+        at = rng.integers(0, bad.size, 8)
+        bad[at] = rng.integers(0, 256, 8)
+        inputs.append(bad[: int(rng.integers(1, bad.size + 1))].tobytes())
+    for data in inputs:
+        try:
+            out = kdc.decode_radc(data, int(rng.choice([152, 243])))
+        except ValueError:
+            continue  # almost always: a flipped code desynchronises the stream
+        assert out.shape == (kdc.HEIGHT, kdc.WIDTH) and out.max() <= kdc.WHITE
+    with pytest.raises(ValueError, match="output buffer"):
+        kdc._extension().decode(good, *kdc._tables(152), kdc._CURVE, np.empty(10, np.uint16), 512, 768)
+    with pytest.raises(ValueError, match="frame up to 768"):
+        kdc._extension().decode(good, *kdc._tables(152), kdc._CURVE, np.empty((512, 1024), np.uint16), 512, 1024)
