@@ -90,9 +90,8 @@ def _call(func: Callable[[T], R], item: T) -> tuple[R | None, str | None]:
 
 
 def _call_in_worker(func: Callable[[T], R], item: T) -> tuple[R | None, str | None]:
-    global _IN_WORKER
-    _IN_WORKER = True
-    return _call(func, item)
+    with worker_mode():
+        return _call(func, item)
 
 
 def run_batch(

@@ -475,6 +475,52 @@ def _libraw_indices(pattern: str) -> tuple[tuple[int, ...], ...]:
     return tuple(idx)
 
 
+def _cfa_info(
+    path: Path,
+    data: NDArray[Any],
+    pattern: str,
+    tags: dict[str, Any],
+    *,
+    white: float,
+    white_level: float | str | None,
+    quad_black: NDArray[Any],
+    camera_wb: tuple[float, float, float] | None,
+    daylight_wb: tuple[float, float, float] | None,
+    matrix: NDArray[np.float64] | None,
+    matrix_source: str,
+) -> RawInfo:
+    """RawInfo of a CFA mosaic read without LibRaw, in the shape the LibRaw path gives it.
+
+    ``quad_black`` is the black level per 2x2 position; ``white`` the file's white level
+    (resolved against ``white_level`` as :func:`read_mosaic` documents).
+    """
+    indices = _libraw_indices(pattern)
+    black = [0.0] * 4
+    for i in (0, 1):
+        for j in (0, 1):
+            black[indices[i][j]] = float(quad_black[i, j])
+    white_dn, white_src = _resolve_white(white, white_level, data, "cfa")
+    return RawInfo(
+        path=str(path),
+        make=str(tags.get("Make", "") or "").strip(),
+        model=str(tags.get("Model", tags.get("UniqueCameraModel", "")) or "").strip(),
+        kind="cfa",
+        cfa_pattern=pattern,
+        pattern_indices=indices,
+        black_levels=tuple(black),
+        white_level=white_dn,
+        white_level_source=white_src,
+        camera_wb=camera_wb,
+        daylight_wb=daylight_wb,
+        color_matrix=None if matrix is None else _matrix_or_none(matrix),
+        color_matrix_source=matrix_source if matrix is not None else "none",
+        rgb_xyz_matrix=None,  # all zero from LibRaw for every DNG (research notes 4.2) and the DC50
+        size=(int(data.shape[1]), int(data.shape[0])),
+        planes=1,
+        exif=_read_exif(None, tags),
+    )
+
+
 def _dng_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, NDArray[np.uint16], str] | None:
     """RawInfo and visible mosaic of a DNG read by :mod:`radiometry.dng`, or ``None`` (use LibRaw)."""
     from calibration.batch import default_workers, in_worker
@@ -482,34 +528,19 @@ def _dng_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, N
     m = read_dng_mosaic(path, threads=1 if in_worker() else default_workers())
     if m is None:
         return None
-    indices = _libraw_indices(m.pattern)
-    black = [0.0] * 4
-    for i in (0, 1):
-        for j in (0, 1):
-            black[indices[i][j]] = float(m.black[i, j])
-    white, white_src = _resolve_white(m.white, white_level, m.data, "cfa")
-    cm = _dng_color_matrix(m.tags)
     daylight = _dng_daylight(m.tags)
-    make = str(m.tags.get("Make", "") or "").strip()
-    model = str(m.tags.get("Model", m.tags.get("UniqueCameraModel", "")) or "").strip()
-    info = RawInfo(
-        path=str(path),
-        make=make,
-        model=model,
-        kind="cfa",
-        cfa_pattern=m.pattern,
-        pattern_indices=indices,
-        black_levels=tuple(black),
-        white_level=white,
-        white_level_source=white_src,
+    info = _cfa_info(
+        path,
+        m.data,
+        m.pattern,
+        m.tags,
+        white=m.white,
+        white_level=white_level,
+        quad_black=m.black,
         camera_wb=_wb(np.r_[1.0 / m.as_shot_neutral, 0.0], "RGBG"),
         daylight_wb=None if daylight is None else _wb(np.r_[daylight, 0.0], "RGBG"),
-        color_matrix=None if cm is None else _matrix_or_none(cm),
-        color_matrix_source="DNG ColorMatrixN" if cm is not None else "none",
-        rgb_xyz_matrix=None,  # LibRaw leaves it all zero for every DNG (research notes 4.2)
-        size=(int(m.data.shape[1]), int(m.data.shape[0])),
-        planes=1,
-        exif=_read_exif(None, m.tags),
+        matrix=_dng_color_matrix(m.tags),
+        matrix_source="DNG ColorMatrixN",
     )
     return info, m.data, m.decoder
 
@@ -525,27 +556,18 @@ def _kdc_source(path: Path, white_level: float | str | None) -> tuple[RawInfo, N
     m = read_kdc_mosaic(path)
     if m is None:
         return None
-    white, white_src = _resolve_white(m.white, white_level, m.data, "cfa")
-    tags = dict(m.tags)
-    tags.setdefault("ISOSpeedRatings", kdc.ISO)
-    info = RawInfo(
-        path=str(path),
-        make=str(tags.get("Make", "") or "").strip(),
-        model=str(tags.get("Model", "") or "").strip(),
-        kind="cfa",
-        cfa_pattern=m.pattern,
-        pattern_indices=_libraw_indices(m.pattern),
-        black_levels=(0.0, 0.0, 0.0, 0.0),
-        white_level=white,
-        white_level_source=white_src,
+    info = _cfa_info(
+        path,
+        m.data,
+        m.pattern,
+        {"ISOSpeedRatings": kdc.ISO, **m.tags},
+        white=m.white,
+        white_level=white_level,
+        quad_black=np.zeros((2, 2)),
         camera_wb=(1.0, 1.0, 1.0),
         daylight_wb=(1.0, 1.0, 1.0),
-        color_matrix=None if m.color_matrix is None else _matrix_or_none(m.color_matrix),
-        color_matrix_source=kdc.MATRIX_SOURCE if m.color_matrix is not None else "none",
-        rgb_xyz_matrix=None,
-        size=(int(m.data.shape[1]), int(m.data.shape[0])),
-        planes=1,
-        exif=_read_exif(None, tags),
+        matrix=m.color_matrix,
+        matrix_source=kdc.MATRIX_SOURCE,
     )
     return info, m.data, m.decoder
 
