@@ -16,7 +16,18 @@ by Gauss-Newton from the paper's linear least-squares solution, with a step halv
 (:func:`camoptics.radiometry.response._stack.observation_mask`: between the clipping levels found in the
 data, not already saturated at a shorter exposure) count, weighted by the product of their hat
 weights. The order ``N`` is the one with the lowest held-out error (half the pixels) among the
-monotone fits. With ``refine_ratios=True`` the exposure ratios are refined from the given
+monotone fits.
+
+**Inverse-variance weights.** Code noise of one size ``s`` gives the log residual of a pair a
+variance ``s^2 (g'(M_a)^2 + g'(M_b)^2)``, ``g = ln f``: at a toe (``g' = 1/M``) a pair is tens
+of times noisier than at mid-range, and the unweighted fit trades the toe for it (on memorial
+the held-out choice fell to order 1). After the first fit each pair is weighted by the hat
+weights over that variance from the current curve, refitted, twice (:data:`REWEIGHT`); this is
+iteratively reweighted least squares with the weights held fixed in each solve. Left open:
+where the data end (taipei's green has 11 pairs above code 200), the polynomial is free and its
+order, chosen on held-out pairs that are not there either, bends it by stops.
+
+With ``refine_ratios=True`` the exposure ratios are refined from the given
 (approximate) ones by alternating with their closed-form log-domain update (the weighted mean
 of ``ln f(M_q) - ln f(M_{q+1})``, shared by the colour channels because the exposure is), with
 the total span of the bracket kept at its given value (see :func:`_fit`).
@@ -52,6 +63,11 @@ __all__ = ["ORDER_TOLERANCE", "calibrate_mitsunaga1999", "polynomial_inverse_res
 #: best; 0.01 made the six rendered brackets of the tests worse, 0.005-0.018 -> 0.008-0.019).
 ORDER_TOLERANCE = 0.0
 
+#: Rounds of the inverse-variance reweighting of the pairs (module notes). Worst channel, codes
+#: 10..245, six rendered brackets of the tests at two scene seeds: 0 rounds 0.0046-0.0195, 1-2
+#: rounds 0.0034-0.0187 (better on all twelve); memorial: the held-out order 1 -> 4 (1 stop RMS
+#: from Debevec's curve -> 0.03-0.15); frobisher the same or better; taipei worse (module notes).
+REWEIGHT = 2
 
 def polynomial_inverse_response(M: ArrayLike, coeffs: ArrayLike) -> NDArray[np.float64]:
     """``f(M) = M^N + sum_{n=1}^{N-1} c_n (M^n - M^N)``, ``f(0) = 0``, ``f(1) = 1`` (eq. 3 of [1]_).
@@ -84,66 +100,92 @@ class _Pairs:
         return _Pairs(self.Ma[sel], self.Mb[sel], self.wt[sel], self.q[sel])
 
 
+def _basis_slope(M: NDArray[np.float64], N: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Derivatives of :func:`_basis` in ``M``: ``N M^(N-1)`` and ``n M^(n-1) - N M^(N-1)``."""
+    n = np.arange(1, N + 1)
+    d = n * M[..., None] ** (n - 1)
+    dN = d[..., -1]
+    return dN, d[..., :-1] - dN[..., None]
+
+
 def _solve_coeffs(
     pairs: _Pairs,
     logR: NDArray[np.float64],
     N: int,
     n_iter: int = 30,
     start: NDArray[np.float64] | None = None,
+    reweight: int | None = None,
 ) -> NDArray[np.float64]:
     """Coefficients minimising the weighted log-domain pair residuals for fixed ratios.
 
     Gauss-Newton from ``start`` (the previous ratios' solution) or from the paper's linear
-    least-squares solution.
+    least-squares solution; then ``reweight`` rounds (:data:`REWEIGHT` by default) in which
+    each pair's weight is divided by the variance of its residual under code noise of one
+    size, ``g'(M_a)^2 + g'(M_b)^2`` with ``g = ln f`` from the current curve (module notes).
     """
     if N == 1:
         return np.zeros(0)
+    reweight = REWEIGHT if reweight is None else int(reweight)
     aN, aB = _basis(pairs.Ma, N)
     bN, bB = _basis(pairs.Mb, N)
-    sw = np.sqrt(pairs.wt)
     R = np.exp(logR[pairs.q])
+    wt = pairs.wt
+    sw = np.sqrt(wt)
     # the paper's linear solution, weighted by 1/f_a^2 of the identity curve (relative error)
     A = (aB - R[:, None] * bB) / np.maximum(pairs.Ma, 1e-3)[:, None]
     b = -(aN - R * bN) / np.maximum(pairs.Ma, 1e-3)
     c = np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)[0] if start is None else start
     lr = logR[pairs.q]
 
-    Triple = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+    F = NDArray[np.float64]
+    Quad = tuple[F, F, F, F]
 
-    def residual(cc: NDArray[np.float64]) -> Triple | None:
+    def residual(cc: F, sw_: F) -> Quad | None:
+        """Weighted residuals, their Jacobian and ``f`` at both codes (None where ``f <= 0``)."""
         fa = aN + aB @ cc
         fb = bN + bB @ cc
         if np.any(fa <= 0) or np.any(fb <= 0):
             return None
-        return np.log(fa) - np.log(fb) - lr, fa, fb
+        r = (np.log(fa) - np.log(fb) - lr) * sw_
+        J = (aB / fa[:, None] - bB / fb[:, None]) * sw_[:, None]
+        return r, J, fa, fb
 
-    cur = residual(c)
+    cur = residual(c, sw)
     if cur is None:  # start from the identity curve instead
         c = np.zeros(N - 1)
         c[0] = 1.0 if N > 1 else 0.0
-        cur = residual(c)
+        cur = residual(c, sw)
         if cur is None:
             return c
-    cost = float(np.sum(pairs.wt * cur[0] ** 2))
-    for _ in range(n_iter):
-        r, fa, fb = cur
-        J = aB / fa[:, None] - bB / fb[:, None]
-        step = np.linalg.lstsq(J * sw[:, None], -r * sw, rcond=None)[0]
-        t = 1.0
-        while t > 1e-4:
-            trial = residual(c + t * step)
-            if trial is not None:
-                new_cost = float(np.sum(pairs.wt * trial[0] ** 2))
-                if new_cost <= cost:
-                    break
-            t *= 0.5
-        else:
-            break
-        c = c + t * step
-        done = cost - new_cost <= 1e-10 * max(cost, 1e-300)
-        cur, cost = trial, new_cost
-        if done:
-            break
+    for round_ in range(reweight + 1):
+        if round_ > 0:
+            fa, fb = cur[2], cur[3]
+            daN, daB = _basis_slope(pairs.Ma, N)
+            dbN, dbB = _basis_slope(pairs.Mb, N)
+            var = ((daN + daB @ c) / fa) ** 2 + ((dbN + dbB @ c) / fb) ** 2
+            wt = pairs.wt / np.maximum(var, 1e-12 * float(np.max(var)))
+            sw = np.sqrt(wt)
+            cur = residual(c, sw)
+            assert cur is not None  # the same curve, positive at every code before
+        cost = float(np.sum(cur[0] ** 2))
+        for _ in range(n_iter):
+            r, J = cur[0], cur[1]
+            step = np.linalg.lstsq(J, -r, rcond=None)[0]
+            t = 1.0
+            while t > 1e-4:
+                trial = residual(c + t * step, sw)
+                if trial is not None:
+                    new_cost = float(np.sum(trial[0] ** 2))
+                    if new_cost <= cost:
+                        break
+                t *= 0.5
+            else:
+                break
+            c = c + t * step
+            done = cost - new_cost <= 1e-10 * max(cost, 1e-300)
+            cur, cost = trial, new_cost
+            if done:
+                break
     return c
 
 
