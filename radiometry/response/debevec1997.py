@@ -63,6 +63,7 @@ from camoptics.radiometry.response.curve import ResponseCurve, normalize_inverse
 from camoptics.radiometry.response.quality import (
     errors_in_variables_correction,
     estimate_noise_codes,
+    judging_samples,
     quality_report,
 )
 
@@ -421,6 +422,7 @@ def calibrate_debevec1997(
             inv, samples_used, stack, smoothness_lambda=lams, smoothness_kappa=kappas,
             sample_index=index, noise_codes=noise,
             weighting="hat (Debevec & Malik eq. 4) over the valid code range",
+            check_samples=judging_samples(stack, samples, seed),
         )
     params: dict[str, Any] = {
         "samples_requested": int(samples),

@@ -55,7 +55,11 @@ from camoptics.radiometry.response._stack import (
     prepare_stack,
 )
 from camoptics.radiometry.response.curve import ResponseCurve, code_range_levels, normalize_inverse_response
-from camoptics.radiometry.response.quality import quality_report
+from camoptics.radiometry.response.quality import (
+    estimate_noise_codes,
+    judging_samples,
+    quality_report,
+)
 
 __all__ = ["ORDER_TOLERANCE", "calibrate_mitsunaga1999", "polynomial_inverse_response"]
 
@@ -353,6 +357,8 @@ def calibrate_mitsunaga1999(
         q = quality_report(
             inv, zs, stack, weighting="hat (both codes of a pair) over the valid code range",
             sample_index=index, extra_warnings=warn, times_s=t_ref,
+            noise_codes=[estimate_noise_codes(stack, c, index[c], zs[c][1]) for c in range(len(zs))],
+            check_samples=judging_samples(stack, samples, seed),
         )
     return ResponseCurve(
         bit_depth=stack.bit_depth,

@@ -33,6 +33,7 @@ __all__ = [
     "EXPLAIN_RATIO",
     "errors_in_variables_correction",
     "estimate_noise_codes",
+    "judging_samples",
     "quality_report",
     "reprojection_residuals",
 ]
@@ -188,6 +189,27 @@ def errors_in_variables_correction(
     return g - np.clip(1.5 * var * g2, -0.05, 0.05), np.sqrt(var)
 
 
+def judging_samples(
+    stack: Stack, samples: int, seed: int
+) -> list[tuple[NDArray[np.intp], NDArray[np.bool_]]]:
+    """Per channel a sample of its own seed with the high-contrast pixels kept, to judge a fit on.
+
+    Debevec's and Mitsunaga's fits leave out the quarter of pixels with the highest contrast
+    (where registration errors and blur live); their re-projection error measured on that same
+    sample does not see a frame that moved: a 12-pixel shift of one frame of the rendered
+    brackets of the tests gave ratios of 1.3-1.7 (below :data:`EXPLAIN_RATIO`), 4-6 on a sample
+    that keeps them.
+    """
+    from camoptics.radiometry.response._stack import channel_sample
+
+    rng = np.random.default_rng([int(seed), 16])
+    out = []
+    for c in range(stack.n_channels):
+        z, obs, _, _ = channel_sample(stack, c, min(int(samples), 2000), rng, 0.0)
+        out.append((z, obs))
+    return out
+
+
 def quality_report(
     inverse_response: NDArray[np.float64],
     samples: Sequence[tuple[NDArray[np.intp], NDArray[np.bool_]]],
@@ -200,6 +222,7 @@ def quality_report(
     extra_warnings: Sequence[str] = (),
     times_s: NDArray[np.float64] | None = None,
     noise_codes: Sequence[float] | None = None,
+    check_samples: Sequence[tuple[NDArray[np.intp], NDArray[np.bool_]]] | None = None,
 ) -> ResponseQuality:
     """Figures of merit of a curve on its samples (see :class:`ResponseQuality`).
 
@@ -220,6 +243,10 @@ def quality_report(
         Exposure times to re-project with (refined ones for self-calibrating methods).
     noise_codes : sequence of float, optional
         Image noise per channel when already measured (:func:`estimate_noise_codes`).
+    check_samples : sequence of (z, obs), optional
+        Samples the re-projection error and its ratio to the noise are measured on, when not
+        the fit's own (:func:`judging_samples`: a fit that leaves out the high-contrast pixels
+        must not be judged without them, or a moved frame goes unseen).
     """
     L = inverse_response.shape[0]
     t = stack.times_s if times_s is None else np.asarray(times_s, dtype=np.float64)
@@ -248,8 +275,9 @@ def quality_report(
             ratio.append(float("nan"))
             warnings.append(f"channel {name}: no usable sample pixels")
             continue
-        sub = slice(None) if z.shape[0] <= 2000 else slice(0, None, z.shape[0] // 2000 + 1)
-        res, nn, lev = reprojection_residuals(g, z[sub], obs[sub], t, W[c])
+        zc, oc = (z, obs) if check_samples is None else check_samples[c]
+        sub = slice(None) if zc.shape[0] <= 2000 else slice(0, None, zc.shape[0] // 2000 + 1)
+        res, nn, lev = reprojection_residuals(g, zc[sub], oc[sub], t, W[c])
         sel = (lev >= lo10) & (lev <= hi245)
         err = res[sel] * scale
         rep.append(float(np.sqrt(np.mean(err**2))) if err.size else float("nan"))

@@ -81,6 +81,11 @@ def test_every_method_monotone_on_real_brackets(name: str, method: str) -> None:
     imgs, mask = _sub(imgs, mask)
     curve = calibrate_response(imgs, times, method=method, mask=mask)
     assert curve.quality.decreasing_steps == (0, 0, 0)
+    if method != "mitsunaga1999":
+        # the quality flag does not cry wolf on a curve the other method agrees with (measured
+        # ratios 0.36-1.32; memorial was 2.9-3.8 while the film base at codes 13-20 counted as
+        # observations; mitsunaga's taipei curve, 1 stop off at the top, is flagged: 2.65)
+        assert curve.quality.explains_data, curve.quality.reprojection_noise_ratio
     if method == "robertson2003":  # within its budget of 100 (measured 7-24 iterations)
         assert all(curve.parameters["converged"]), curve.parameters["iterations"]
 
