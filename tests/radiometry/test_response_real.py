@@ -103,6 +103,22 @@ def test_debevec_and_robertson_agree_on_taipei() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name", ["memorial", "frobisher"])
+def test_mitsunaga_follows_debevec_on_film_and_jpeg(name: str) -> None:
+    # measured RMS over codes 20..235 (stops, R/G/B, half size): memorial 0.076 / 0.032 / 0.146,
+    # frobisher 0.035 / 0.014 / 0.018; before the inverse-variance reweighting of the pairs the
+    # held-out order on memorial was 1 (a straight line, 0.9-1.2 stops). Taipei (0.7-1.0) is
+    # not met: its longest frame has almost no pixels above code 200 (README)
+    imgs, times, mask = load(name)
+    imgs, mask = _sub(imgs, mask)
+    d = calibrate_response(imgs, times, mask=mask).inverse_response
+    m = calibrate_response(imgs, times, method="mitsunaga", mask=mask).inverse_response
+    diff = np.log2(d[20:236]) - np.log2(m[20:236])
+    diff -= diff.mean(axis=0)
+    assert np.all(np.sqrt(np.mean(diff**2, axis=0)) <= 0.2), np.sqrt(np.mean(diff**2, axis=0))
+
+
+@pytest.mark.slow
 def test_memorial_merge_matches_debevec_radiance_map() -> None:
     # as in the research note: blue border masked, one scale per channel removed (median of the
     # log ratio), median |log2 ratio| per channel; OpenCV Robertson 0.03-0.06, Debevec 0.16-0.20.
