@@ -155,7 +155,7 @@ def tilt_matrix(tx: float, ty: float) -> NDArray[np.float64]:
     """OpenCV's 3x3 tilt projection matrix for sensor tilt angles ``tx``, ``ty`` (radians).
 
     ``[x_t, y_t, 1] ~ M @ [x'', y'', 1]`` maps distorted normalised coordinates onto the tilted
-    sensor ([4]_: ``matTilt = matProjZ * matRotY * matRotX``).
+    sensor ([4]: ``matTilt = matProjZ * matRotY * matRotX``).
     """
     ctx, stx, cty, sty = np.cos(tx), np.sin(tx), np.cos(ty), np.sin(ty)
     rot_x = np.array([[1.0, 0.0, 0.0], [0.0, ctx, stx], [0.0, -stx, ctx]])
@@ -182,7 +182,7 @@ def _apply_h(M: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.floa
 def _rt_map(
     x: NDArray[np.float64], y: NDArray[np.float64], d: NDArray[np.float64], jac: bool = False
 ) -> tuple[NDArray[np.float64], ...]:
-    """x'' and y'' of [1]_ (before the tilt), optionally with the 2x2 Jacobian entries.
+    """x'' and y'' of [1] (before the tilt), optionally with the 2x2 Jacobian entries.
 
     Terms whose coefficients are all zero (rational denominator, thin prism) are skipped: the
     result is the same and most models need neither.
@@ -346,10 +346,10 @@ def distorted_to_rays(
 
     Notes
     -----
-    The pinhole inverse solves ``f(x, y) = q`` with the 2x2 analytic Jacobian of [1]_ (Brown
-    [3]_ plus OpenCV's rational and thin-prism terms), starting at ``q`` and halving steps that
+    The pinhole inverse solves ``f(x, y) = q`` with the 2x2 analytic Jacobian of [1] (Brown
+    [3] plus OpenCV's rational and thin-prism terms), starting at ``q`` and halving steps that
     increase the residual. The sensor tilt is undone first by its exact inverse homography. The
-    fisheye inverse solves the scalar ``theta_d(theta) = |q|`` of Kannala-Brandt [2]_ eq. (6).
+    fisheye inverse solves the scalar ``theta_d(theta) = |q|`` of Kannala-Brandt [2] eq. (6).
     """
     q = _last2(xy_distorted, "distorted normalised points")
     d = check_distortion(dist, lens_model)

@@ -624,7 +624,7 @@ class ValidRegionReport:
 
 #: Magnitude above which a radial coefficient (k1..k6) is reported as ill-conditioned; ordinary
 #: lenses stay well below 1 (measured: OpenCV's RATIONAL fits of its own left*.jpg / right*.jpg
-#: samples reach |k| = 9-147, the 5-coefficient fits of the same corners at most 0.3).
+#: samples reach ``|k|`` = 9-147, the 5-coefficient fits of the same corners at most 0.3).
 LARGE_COEFFICIENT = 5.0
 
 

@@ -4,7 +4,7 @@ on the distortion terms (regularisation), and the board's deformation, on scipy'
 squares.
 
 OpenCV's ``calibrateCamera`` / ``fisheye.calibrate`` find the starting point; this solve then
-minimises
+minimises::
 
     sum_i |q_i - project(theta, T_i, P_i(w))|^2  +  sum_j (sigma (L theta - b)_j)^2
 

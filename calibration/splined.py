@@ -1,7 +1,7 @@
 """The splined stereographic lens model: a B-spline correction field over the stereographic
 projection, after mrcal's ``LENSMODEL_SPLINED_STEREOGRAPHIC``.
 
-A camera-frame point ``p`` is first projected stereographically (normalised, focal length 1),
+A camera-frame point ``p`` is first projected stereographically (normalised, focal length 1)::
 
     theta = atan2(|p_xy|, p_z),    u = p_xy / |p_xy| * 2 tan(theta / 2) = 2 p_xy / (|p| + p_z),
 
@@ -20,9 +20,9 @@ to a mrcal ``.cameramodel`` by renaming it.
 
 References
 ----------
-.. [1] D. Kogan, mrcal documentation, "Lens models" (lensmodels.org, "LENSMODEL_SPLINED_
-   STEREOGRAPHIC") and "Splined models" (splined-models.org): the projection, the knot layout and
-   the configuration (order, Nx, Ny, fov_x_deg).
+.. [1] D. Kogan, mrcal documentation, "Lens models" (lensmodels.org,
+   ``LENSMODEL_SPLINED_STEREOGRAPHIC``) and "Splined models" (splined-models.org): the projection,
+   the knot layout and the configuration (order, Nx, Ny, fov_x_deg).
 .. [2] C. de Boor, *A Practical Guide to Splines*, Springer, 1978, chapter IX (uniform
    B-splines; the cubic basis ``(1 - t)^3 / 6, (3 t^3 - 6 t^2 + 4) / 6, ...``).
 .. [3] J. P. Snyder, *Map Projections: A Working Manual*, USGS Professional Paper 1395, 1987,

@@ -114,7 +114,7 @@ def project_with_jacobians(
     Notes
     -----
     ``cv2.projectPoints`` returns the Jacobian columns (rvec 3, tvec 3, fx, fy, cx, cy, dist);
-    ``cv2.fisheye.projectPoints`` returns (f 2, c 2, k 4, rvec 3, tvec 3, alpha 1) [3]_.
+    ``cv2.fisheye.projectPoints`` returns (f 2, c 2, k 4, rvec 3, tvec 3, alpha 1) [3].
     """
     P = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     r = np.asarray(rvec, dtype=np.float64).reshape(3)
@@ -458,7 +458,7 @@ def parameter_covariance(
     prior : camoptics.calibration.solver.Prior, optional
         The regularisation of the solve (a Gaussian prior ``L theta - b ~ N(0, I)`` on the
         intrinsics). The covariance is then the posterior one, ``(J^T J / sigma^2 + L^T L)^-1``
-        [4]_: it holds the spread of the estimate *and* the mean square of the bias the prior
+        [4]: it holds the spread of the estimate *and* the mean square of the bias the prior
         introduces (for lenses drawn from the prior), so a strong prior does not make the
         uncertainty dishonestly small. The noise estimate's degrees of freedom are ``2 n`` minus
         the effective number of parameters ``tr((J^T J + sigma^2 L^T L)^-1 J^T J)``.
@@ -477,7 +477,7 @@ def parameter_covariance(
     -----
     For residuals ``x(b, q_obs)`` with i.i.d. noise of variance ``sigma^2`` on each coordinate
     and ``dx/dq_obs = -I``, the linearised optimum moves by ``db = -(J^T J)^-1 J^T dq``, so
-    ``Var(b) = sigma^2 (J^T J)^-1`` (mrcal, uncertainty.html, [1]_; Hartley-Zisserman 5.2.4).
+    ``Var(b) = sigma^2 (J^T J)^-1`` (mrcal, uncertainty.html, [1]; Hartley-Zisserman 5.2.4).
     The inverse is taken of the *whole* normal matrix with columns scaled to unit norm (for
     conditioning); the intrinsics' block of it is their marginal covariance.
     """

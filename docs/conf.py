@@ -1,7 +1,9 @@
 """Sphinx configuration of the camoptics documentation site.
 
 Build: ``sphinx-build -W -b html docs docs/_build/html`` (warnings are errors; CI builds it in
-tests/test_docs.py). The API reference is generated from the docstrings (numpydoc), the tour is
+tests/test_docs.py, from a copy). About 35 s of CPU for ~100 pages; ``sphinx.ext.viewcode`` (the
+highlighted source of every module) would add 13 s and is left out: every page names its module,
+and the source is in the repository. The API reference is generated from the docstrings (numpydoc), the tour is
 the README, and the list of papers is gathered from every docstring's References section when
 the site is built (``references.md``), so it cannot drift from the code.
 """
@@ -29,7 +31,6 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
-    "sphinx.ext.viewcode",
     "numpydoc",
     "myst_parser",
 ]
@@ -45,7 +46,9 @@ suppress_warnings = [
 ]
 
 autosummary_generate = True
-autodoc_default_options = {"members": True, "show-inheritance": True}
+# a package page shows its docstring (the table of its public names) and its modules; each name is
+# documented once, on the page of the module that defines it (not again through __all__)
+autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
 autodoc_typehints = "none"  # the numpydoc Parameters sections carry the types
 autodoc_member_order = "bysource"
 numpydoc_show_class_members = False
@@ -53,7 +56,29 @@ numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
 
 html_theme = "furo" if importlib.util.find_spec("furo") else "alabaster"
+html_copy_source = False  # no _sources/ copies of the pages
 html_title = f"camoptics {release}"
+
+
+def _numpydoc_one_template_environment() -> None:
+    """numpydoc (1.11) makes a new jinja environment for every docstring, so its one template is
+    compiled ~4,000 times (9 of 43 s of CPU in a profile); a shared environment compiles it once.
+    Nothing changes if numpydoc no longer looks the name up at call time."""
+    import jinja2.sandbox
+    import numpydoc.docscrape_sphinx as nds
+
+    shared: dict[str, jinja2.sandbox.SandboxedEnvironment] = {}
+
+    def one_environment(loader: object = None, **kwargs: object) -> jinja2.sandbox.SandboxedEnvironment:
+        if "env" not in shared:
+            shared["env"] = jinja2.sandbox.SandboxedEnvironment(loader=loader, **kwargs)  # type: ignore[arg-type]
+        return shared["env"]
+
+    if getattr(nds, "SandboxedEnvironment", None) is jinja2.sandbox.SandboxedEnvironment:
+        nds.SandboxedEnvironment = one_environment  # type: ignore[assignment,misc]
+
+
+_numpydoc_one_template_environment()
 
 #: The packages whose modules the API reference and the reference list cover.
 PACKAGES = ("camoptics.optics", "camoptics.core", "camoptics.calibration", "camoptics.radiometry")

@@ -37,7 +37,7 @@ Float = float | NDArray[np.float64]
 
 
 def airy_disk_diameter(f_number: ArrayLike, wavelength: ArrayLike = 550e-9) -> Float:
-    """Airy disk diameter ``2.44 lambda N`` (to the first dark ring) on the sensor [1]_.
+    """Airy disk diameter ``2.44 lambda N`` (to the first dark ring) on the sensor [1].
 
     Examples
     --------
@@ -106,7 +106,7 @@ def sharpest_aperture(
     Focus at the harmonic mean ``s`` of the limits (which equalises defocus at both ends). The
     defocus blur there is ``A / N`` with ``A = f^2 (s - near) / (near (s - f))`` (the lecture's
     blur circle), the Airy disk is ``B N`` with ``B = 2.44 lambda``. Both ``sqrt((A/N)^2 + (BN)^2)``
-    and ``A/N + BN`` are least at ``N = sqrt(A / B)`` [3]_.
+    and ``A/N + BN`` are least at ``N = sqrt(A / B)`` [3].
 
     Parameters
     ----------
@@ -137,7 +137,7 @@ def sharpest_aperture(
 
 
 def exposure_value(f_number: ArrayLike, exposure_time: ArrayLike) -> Float:
-    """Exposure value ``EV = log2(N^2 / t)``; EV 0 is f/1 at 1 s [2]_.
+    """Exposure value ``EV = log2(N^2 / t)``; EV 0 is f/1 at 1 s [2].
 
     Examples
     --------
@@ -150,7 +150,7 @@ def exposure_value(f_number: ArrayLike, exposure_time: ArrayLike) -> Float:
 
 
 def exposure_value_100(f_number: ArrayLike, exposure_time: ArrayLike, iso: ArrayLike = 100) -> Float:
-    """ISO-normalised exposure value ``EV100 = log2(N^2 / t) - log2(S / 100)`` [2]_.
+    """ISO-normalised exposure value ``EV100 = log2(N^2 / t) - log2(S / 100)`` [2].
 
     Examples
     --------

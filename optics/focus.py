@@ -45,7 +45,7 @@ def blur_circle(
     focus_distance: ArrayLike,
     object_distance: ArrayLike,
 ) -> Float:
-    """Signed blur-circle diameter ``b = D f (o - o') / (o' (o - f))`` [1]_.
+    """Signed blur-circle diameter ``b = D f (o - o') / (o' (o - f))`` [1].
 
     Parameters
     ----------
@@ -104,7 +104,7 @@ def blur_px(blur_diameter: ArrayLike, pixel_pitch: ArrayLike) -> Float:
 def hyperfocal_distance(
     focal_length: ArrayLike, f_number: ArrayLike, coc: ArrayLike, *, approximate: bool = False
 ) -> Float:
-    """Hyperfocal distance ``H = f^2 / (N c) + f`` (``f^2 / (N c)`` when ``approximate``) [1]_ [3]_.
+    """Hyperfocal distance ``H = f^2 / (N c) + f`` (``f^2 / (N c)`` when ``approximate``) [1] [3].
 
     Focused at ``H``, everything from ``H / 2`` to infinity is sharp.
 
@@ -159,7 +159,7 @@ def depth_of_field(
     *,
     approximate: bool = False,
 ) -> DepthOfField:
-    """Depth of field of a thin lens focused at ``s`` [1]_ [2]_.
+    """Depth of field of a thin lens focused at ``s`` [1] [2].
 
     Exact: ``near = s (H - f) / (H + s - 2 f)``, ``far = s (H - f) / (H - s)`` (infinite for
     ``s >= H``), with ``H = f^2/(N c) + f``; these equal the lecture's ``o1``, ``o2`` where the

@@ -70,7 +70,7 @@ def project_points(points: ArrayLike, focal_length: ArrayLike) -> NDArray[np.flo
 
 
 def pinhole_magnification(focal_length: ArrayLike, distance: ArrayLike) -> float | NDArray[np.float64]:
-    """Magnification ``m = f / z`` of a plane at depth ``z`` seen by a pinhole camera [1]_.
+    """Magnification ``m = f / z`` of a plane at depth ``z`` seen by a pinhole camera [1].
 
     Parameters
     ----------
@@ -95,13 +95,13 @@ def pinhole_magnification(focal_length: ArrayLike, distance: ArrayLike) -> float
 
 
 def area_ratio(focal_length: ArrayLike, distance: ArrayLike) -> float | NDArray[np.float64]:
-    """Image area / object area ``= m^2`` for a fronto-parallel planar object [1]_."""
+    """Image area / object area ``= m^2`` for a fronto-parallel planar object [1]."""
     m = np.asarray(pinhole_magnification(focal_length, distance))
     return scalar_or_array(m * m)
 
 
 def vanishing_point(direction: ArrayLike, focal_length: ArrayLike) -> NDArray[np.float64]:
-    """Vanishing point ``(f lx / lz, f ly / lz)`` of 3-D lines with direction ``l`` [1]_.
+    """Vanishing point ``(f lx / lz, f ly / lz)`` of 3-D lines with direction ``l`` [1].
 
     All parallel lines share it; it is the projection of the point at infinity along ``l``.
 
@@ -149,8 +149,8 @@ def pinhole_diameter(
     wavelength : float or array_like
         Wavelength in metres (550e-9 for green light).
     rule : {"course", "rayleigh", "airy"}
-        ``course``: ``k = 2`` (the lecture [1]_); ``rayleigh``: ``k = 1.9`` [2]_; ``airy``:
-        ``k = sqrt(2.44)``, the pinhole as wide as the Airy disk it produces [3]_.
+        ``course``: ``k = 2`` (the lecture [1]); ``rayleigh``: ``k = 1.9`` [2]; ``airy``:
+        ``k = sqrt(2.44)``, the pinhole as wide as the Airy disk it produces [3].
 
     Returns
     -------

@@ -35,7 +35,7 @@ def _tilt(tilt: ArrayLike) -> NDArray[np.float64]:
 
 
 def hinge_distance(focal_length: ArrayLike, tilt: ArrayLike) -> Float:
-    """Hinge distance ``J = f / sin(tilt)`` from the lens centre to the hinge line [1]_.
+    """Hinge distance ``J = f / sin(tilt)`` from the lens centre to the hinge line [1].
 
     Examples
     --------
@@ -82,7 +82,7 @@ class FocusPlane:
 
 
 def focus_plane(focal_length: ArrayLike, tilt: ArrayLike, focus_distance: ArrayLike) -> FocusPlane:
-    """Plane of focus through the hinge line and the point focused on the line of sight [1]_.
+    """Plane of focus through the hinge line and the point focused on the line of sight [1].
 
     Parameters
     ----------

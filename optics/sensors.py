@@ -74,7 +74,7 @@ class SensorFormat:
 
     @property
     def coc(self) -> float:
-        """Default circle of confusion, ``diagonal / 1500``, metres [1]_."""
+        """Default circle of confusion, ``diagonal / 1500``, metres [1]."""
         return self.diagonal / COC_DIAGONAL_DIVISOR
 
 
@@ -135,7 +135,7 @@ def sensor_format(name: str) -> SensorFormat:
 def sensor_size_from_crop_factor(
     crop_factor: ArrayLike, aspect_ratio: ArrayLike = 1.5
 ) -> tuple[float | NDArray[np.float64], float | NDArray[np.float64]]:
-    """Width and height of a sensor with a crop factor and an aspect ratio, in metres [2]_.
+    """Width and height of a sensor with a crop factor and an aspect ratio, in metres [2].
 
     The diagonal is ``43.27 mm / crop``; with ``a = width / height`` the sides are
     ``height = diagonal / sqrt(1 + a^2)`` and ``width = a * height``. A crop factor alone (what

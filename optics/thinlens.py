@@ -49,7 +49,7 @@ Float = float | NDArray[np.float64]
 
 
 def image_distance(focal_length: ArrayLike, object_distance: ArrayLike) -> Float:
-    """Image distance ``i = f o / (o - f)`` from the Gaussian lens law [1]_.
+    """Image distance ``i = f o / (o - f)`` from the Gaussian lens law [1].
 
     Parameters
     ----------
@@ -87,7 +87,7 @@ def object_distance(focal_length: ArrayLike, image_distance: ArrayLike) -> Float
 
 
 def focal_length_from_distances(object_distance: ArrayLike, image_distance: ArrayLike) -> Float:
-    """Focal length ``f = o i / (o + i)`` of a lens that images ``o`` at ``i`` [1]_."""
+    """Focal length ``f = o i / (o + i)`` of a lens that images ``o`` at ``i`` [1]."""
     o = positive(object_distance, "object distance", allow_inf=True)
     i = positive(image_distance, "image distance")
     with np.errstate(invalid="ignore"):
@@ -96,7 +96,7 @@ def focal_length_from_distances(object_distance: ArrayLike, image_distance: Arra
 
 
 def magnification(focal_length: ArrayLike, object_distance: ArrayLike) -> Float:
-    """Lateral magnification ``m = i / o = f / (o - f)`` (image size / object size) [1]_.
+    """Lateral magnification ``m = i / o = f / (o - f)`` (image size / object size) [1].
 
     The image is inverted; this is the size ratio, positive. ``m = 0`` for ``o = inf``.
 
@@ -128,7 +128,7 @@ class TwoLensSystem:
         ``i2``, behind lens 2: the final image position; negative for a virtual final image.
     magnification : float
         ``(i2 / o2)(i1 / o1)``, signed: positive for an upright final image, as the course's
-        product of the two lenses' magnifications [1]_.
+        product of the two lenses' magnifications [1].
     object_to_image_m : float
         Object to final image, ``o1 + d + i2``.
     """
@@ -150,7 +150,7 @@ def _signed_image(f: float, o: float) -> float:
 
 
 def two_lens_system(f1: float, f2: float, separation: float, object_distance: float) -> TwoLensSystem:
-    """Final image of two thin lenses ``separation`` apart: the zoom principle [1]_.
+    """Final image of two thin lenses ``separation`` apart: the zoom principle [1].
 
     Lens 1 images the object at ``i1``; that image is the object of lens 2 at ``o2 = d - i1``.
     The total magnification is the product ``(i2/o2)(i1/o1)``; moving the lenses changes it while
@@ -197,14 +197,14 @@ def two_lens_system(f1: float, f2: float, separation: float, object_distance: fl
 
 
 def aperture_diameter(focal_length: ArrayLike, f_number: ArrayLike) -> Float:
-    """Entrance-pupil diameter ``D = f / N`` in metres [1]_."""
+    """Entrance-pupil diameter ``D = f / N`` in metres [1]."""
     f = positive(focal_length, "focal length")
     n = positive(f_number, "f-number", unit="")
     return scalar_or_array(f / n)
 
 
 def f_number(focal_length: ArrayLike, aperture_diameter: ArrayLike) -> Float:
-    """f-number ``N = f / D`` [1]_."""
+    """f-number ``N = f / D`` [1]."""
     f = positive(focal_length, "focal length")
     d = positive(aperture_diameter, "aperture diameter")
     return scalar_or_array(f / d)
@@ -226,7 +226,7 @@ def angle_of_view(
     sensor_height: ArrayLike,
     focus_distance: ArrayLike = math.inf,
 ) -> AngleOfView:
-    """Angle of view ``2 arctan(d / (2 i))`` of a rectilinear lens on a sensor [3]_.
+    """Angle of view ``2 arctan(d / (2 i))`` of a rectilinear lens on a sensor [3].
 
     ``i`` is the image distance: ``f`` when focused at infinity, ``f (1 + m)`` when focused
     closer (the close-focus or bellows correction).

@@ -151,7 +151,7 @@ def merged_tags(pages: Any) -> dict[str, Any]:
 def camera_from_srgb(tags: dict[str, Any]) -> NDArray[np.float64] | None:
     """Camera RGB from linear sRGB (rows not normalised) from the DNG colour tags, or ``None``.
 
-    Camera from XYZ is ``AB CC CM`` [1]_ (chapter 6): AnalogBalance (diagonal), and the
+    Camera from XYZ is ``AB CC CM`` [1] (chapter 6): AnalogBalance (diagonal), and the
     CameraCalibrationN and ColorMatrixN of one calibration illuminant (D65, code 21, when there
     is one, else the last present), times XYZ from sRGB.
     """

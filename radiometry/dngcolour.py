@@ -107,7 +107,7 @@ def illuminant_temperature(code: int | None) -> float:
 
 
 def xy_to_cct(xy: ArrayLike) -> float:
-    """Correlated colour temperature (K) of a chromaticity by Robertson's method [3]_."""
+    """Correlated colour temperature (K) of a chromaticity by Robertson's method [3]."""
     import colour
 
     uv = colour.xy_to_UCS_uv(np.asarray(xy, dtype=np.float64))
@@ -292,7 +292,7 @@ class DngColourProfile:
         return mats[0] if len(mats) == 1 or g >= 1 else mats[1] if g <= 0 else g * mats[0] + (1 - g) * mats[1]
 
     def xyz_to_camera(self, xy: ArrayLike) -> NDArray[np.float64]:
-        """``XYZtoCamera = AB CC CM`` at a white's chromaticity, CC and CM interpolated [1]_."""
+        """``XYZtoCamera = AB CC CM`` at a white's chromaticity, CC and CM interpolated [1]."""
         g, _ = self.weight1(xy)
         cc, cm = self._mix(self.camera_calibrations, g), self._mix(self.colour_matrices, g)
         return np.diag(self.analog_balance) @ cc @ cm

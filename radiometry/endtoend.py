@@ -4,13 +4,16 @@
 cos^4 x polynomial vignetting, a non-linear response, shot and read noise, 8-bit quantisation),
 everything a user captures to characterise a camera and then measure a surface:
 
-``boards/``       chessboard views for the intrinsics (:mod:`camoptics.calibration.synthetic`);
-``flats/``        flat-field frames for the vignetting (:func:`camoptics.radiometry.vignetting.render_flat_field`);
-``bracket/``      an exposure bracket for the response (:mod:`camoptics.radiometry.synthetic`);
+================  ==========================================================================
+``boards/``       chessboard views for the intrinsics (:mod:`camoptics.calibration.synthetic`)
+``flats/``        flat-field frames for the vignetting
+                  (:func:`camoptics.radiometry.vignetting.render_flat_field`)
+``bracket/``      an exposure bracket for the response (:mod:`camoptics.radiometry.synthetic`)
 ``photometric/``  a DiLiGenT-style folder: a Lambertian surface under distant lights
-                  (:mod:`camoptics.radiometry.photometric.render`), imaged through the same camera;
+                  (:mod:`camoptics.radiometry.photometric.render`), imaged through the same camera
 ``truth.json``    the true camera, vignetting, response, lights; ``truth_surface.npz`` holds
-                  the true normals and height on the undistorted pixel grid of the true camera.
+                  the true normals and height on the undistorted pixel grid of the true camera
+================  ==========================================================================
 
 :func:`run_capture_set` then does what a user does with those files: calibrate the camera,
 fit the response, fit the vignetting, correct the photometric captures with the correction

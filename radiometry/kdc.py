@@ -296,7 +296,7 @@ def color_matrix(path: str | os.PathLike[str]) -> NDArray[np.float64] | None:
     """The camera-to-sRGB matrix of an old Kodak KDC (TIFF tag 37400), or ``None``.
 
     The tag holds three rows of four signed rationals; dcraw and LibRaw skip the first of each
-    row and take the other three as ``rgb_cam`` [1]_, the matrix from white-balanced camera RGB
+    row and take the other three as ``rgb_cam`` [1], the matrix from white-balanced camera RGB
     to linear sRGB that LibRaw's own sRGB output applies. rawpy does not expose ``rgb_cam``
     (its ``color_matrix`` is LibRaw's ``cmatrix``, all zero for the DC50), so without this
     tag the KDC would have no colour matrix at all.

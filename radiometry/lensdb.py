@@ -222,7 +222,7 @@ def _closest(query: str) -> list[str]:
 
 
 def _words(text: str) -> list[str]:
-    """Lensfun's words: runs of digits or of letters, lower case, punctuation dropped [1]_."""
+    """Lensfun's words: runs of digits or of letters, lower case, punctuation dropped [1]."""
     return re.findall(r"[0-9]+|[a-z]+", text.lower())
 
 
@@ -297,7 +297,7 @@ def _camera_object(body: CameraBody) -> Any:
 def lenses_for(body: CameraBody, name: str | None = None) -> list[LensLimits]:
     """Lenses Lensfun lists for a body (its mount and compatible ones), best match first.
 
-    ``name`` uses Lensfun's exact search, which ignores case and word order [1]_; without a
+    ``name`` uses Lensfun's exact search, which ignores case and word order [1]; without a
     name, every lens of the mount (for a fixed-lens camera, its own lens).
     """
     cam = _camera_object(body)

@@ -1,16 +1,17 @@
 """The correction pipeline: raw or JPEG/TIFF in, linear flat-fielded undistorted TIFF out.
 
-One file goes through
+One file goes through these steps:
 
-    decode (raw: :func:`camoptics.radiometry.raw.decode_raw`; JPEG/TIFF: read, linearised through a response
-    curve when given, a 16-bit or float TIFF without one taken as linear)
-    -> dark (raw: subtracted in raw DN before scaling; others: in linear units)
-    -> flat-field (a fitted :class:`camoptics.radiometry.vignetting.VignettingModel` at the file's EXIF lens
-       setting, or a measured flat from flat frames decoded the same way)
-    -> white balance -> colour (camera RGB, XYZ or linear sRGB)
-    -> undistort (:class:`camoptics.calibration.undistort.Undistorter`, remap tables cached per process)
-    -> write a 16-bit or float32 TIFF and a JSON sidecar recording every step and parameter and
-       the EXIF read.
+1. decode (raw: :func:`camoptics.radiometry.raw.decode_raw`; JPEG/TIFF: read, linearised through
+   a response curve when given, a 16-bit or float TIFF without one taken as linear);
+2. dark (raw: subtracted in raw DN before scaling; others: in linear units);
+3. flat-field (a fitted :class:`camoptics.radiometry.vignetting.VignettingModel` at the file's
+   EXIF lens setting, or a measured flat from flat frames decoded the same way);
+4. white balance, then colour (camera RGB, XYZ or linear sRGB);
+5. undistort (:class:`camoptics.calibration.undistort.Undistorter`, remap tables cached per
+   process);
+6. write a 16-bit or float32 TIFF and a JSON sidecar recording every step and parameter and the
+   EXIF read.
 
 :func:`correct_files` runs it over many files with :func:`camoptics.core.batch.run_batch` (processes
 or a Dask cluster, bounded in-flight work, keeps going past a bad file). Outputs are written

@@ -276,7 +276,7 @@ class VignettingModel:
         """Interpolation weights of the entries at a lens setting (sum 1).
 
         Inverse-distance weighting with power 3.5 in (focal / focal range, 4 / N, 0.1 / d), as
-        Lensfun's ``InterpolateVignetting`` [1]_; an entry within 1e-4 of the setting is used
+        Lensfun's ``InterpolateVignetting`` [1]; an entry within 1e-4 of the setting is used
         alone. A coordinate unknown on either side does not contribute.
         """
         q = self._coords(focal_length_m, f_number, distance_m)

@@ -45,7 +45,7 @@ __all__ = [
     "save_camera",
 ]
 
-#: Format name -> (reader(path) -> CameraFile, writer(path, model, **options) -> Path).
+#: Format name -> ``(reader(path) -> CameraFile, writer(path, model, **options) -> Path)``.
 FORMATS: dict[str, tuple[Callable[..., CameraFile], Callable[..., Path]]] = {
     "opencv": (read_opencv, write_opencv),
     "ros": (read_ros, write_ros),

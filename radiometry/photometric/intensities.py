@@ -59,7 +59,7 @@ UNEQUAL_LAMPS_RATIO = 1.25
 def lamp_strengths_from_fit(
     S: NDArray[np.float64], M: NDArray[np.float32], fit: ReadingFit, *, min_shade: float = 0.1,
 ) -> NDArray[np.float64]:
-    """Relative strength of each light from one fit: the median of ``M / (s_k . b)`` over the
+    """Relative strength of each light from one fit: the median of ``M / (s_k.b)`` over the
     readings the fit used whose predicted shading is above ``min_shade``; geometric mean 1.
 
     A light with no usable reading gets strength 1.

@@ -146,7 +146,7 @@ def highlight_position(
 
 
 def reflect_view(normals: ArrayLike) -> NDArray[np.float64]:
-    """Mirror the view direction v = (0, 0, 1) about unit normals: ``s = 2 (n . v) n - v``."""
+    """Mirror the view direction v = (0, 0, 1) about unit normals: ``s = 2 (n.v) n - v``."""
     n = np.asarray(normals, dtype=np.float64)
     s = 2 * n[..., 2:3] * n
     s[..., 2] -= 1.0

@@ -70,7 +70,7 @@ class ReadingFit:
 def weighted_least_squares(
     S: NDArray[np.float64], M: NDArray[np.floating[Any]], W: NDArray[np.floating[Any]]
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """Per-pixel ``min_b sum_k W_kp (M_kp - s_k . b_p)^2``, all pixels at once.
+    """Per-pixel ``min_b sum_k W_kp (M_kp - s_k.b_p)^2``, all pixels at once.
 
     Returns ``b`` (P, 3) and the ill-conditioned pixels (determinant of the weighted ``S^T S``
     below 1e-6 of the cube of its mean eigenvalue), which get ``b = 0``. The symmetric 3 x 3

@@ -51,7 +51,7 @@ __all__ = [
     "resolve_method",
 ]
 
-#: Registry of response-calibration methods: name -> function(images, times, **kwargs).
+#: Registry of response-calibration methods: name -> ``function(images, times, **kwargs)``.
 RESPONSE_METHODS: dict[str, Callable[..., ResponseCurve]] = {
     "debevec1997": calibrate_debevec1997,
     "robertson2003": calibrate_robertson2003,

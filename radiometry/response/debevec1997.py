@@ -133,7 +133,7 @@ def reduced_normal_equations(
 
 
 def smoothness_matrix(L: int, w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``D2^T diag(w^2) D2``: weighted second differences at levels 1..L-2 (eq. 3 of [1]_).
+    """``D2^T diag(w^2) D2``: weighted second differences at levels 1..L-2 (eq. 3 of [1]).
 
     ``w`` is floored at a tenth of its maximum so that levels outside the valid code range are
     still smooth (they are then extrapolated from the fitted range, linearly in ``g``).

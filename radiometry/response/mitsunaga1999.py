@@ -54,7 +54,7 @@ ORDER_TOLERANCE = 0.0
 
 
 def polynomial_inverse_response(M: ArrayLike, coeffs: ArrayLike) -> NDArray[np.float64]:
-    """``f(M) = M^N + sum_{n=1}^{N-1} c_n (M^n - M^N)``, ``f(0) = 0``, ``f(1) = 1`` (eq. 3 of [1]_).
+    """``f(M) = M^N + sum_{n=1}^{N-1} c_n (M^n - M^N)``, ``f(0) = 0``, ``f(1) = 1`` (eq. 3 of [1]).
 
     ``coeffs`` are ``c_1..c_{N-1}`` (empty for the linear response ``N = 1``).
     """

@@ -113,7 +113,7 @@ def reprojection_residuals(
     """Observed minus predicted level of every observation of every sample pixel.
 
     The pixel's log exposure is the weighted mean ``sum w (g(z) - ln t) / sum w`` over its
-    observations (eq. 6 of [2]_); the prediction inverts the (monotone-ised) curve.
+    observations (eq. 6 of [2]); the prediction inverts the (monotone-ised) curve.
 
     Returns
     -------

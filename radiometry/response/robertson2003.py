@@ -122,7 +122,7 @@ def solve_robertson(
     smooth_weights: NDArray[np.float64] | None = None,
     kappa: float = DEFAULT_KAPPA,
 ) -> tuple[NDArray[np.float64], int, bool, float | None]:
-    """Iterate eqs. (8) and (10) of [1]_ on sample levels ``z`` (N, P) (module notes).
+    """Iterate eqs. (8) and (10) of [1] on sample levels ``z`` (N, P) (module notes).
 
     Parameters
     ----------
