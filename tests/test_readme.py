@@ -226,3 +226,51 @@ def test_readme_block(block: Block, tour_dir, run_cli, monkeypatch) -> None:
         problems += [f"README line {cmd.line} ({text[:60]}): {p}" for p in _check_output(cmd, printed)]
     assert not problems, "\n".join(problems)
     assert ran or not block.commands, "nothing in this block was run"
+
+
+# --- the README's Python examples and its test command -------------------------------------------
+
+
+def _python_blocks() -> list[tuple[int, str]]:
+    lines = README.read_text(encoding="utf-8").splitlines()
+    blocks, i = [], 0
+    while i < len(lines):
+        if lines[i].strip() == "```python":
+            j = next(k for k in range(i + 1, len(lines)) if lines[k].strip() == "```")
+            blocks.append((i + 1, "\n".join(lines[i + 1 : j]) + "\n"))
+            i = j
+        i += 1
+    return blocks
+
+
+PYTHON_BLOCKS = _python_blocks()
+
+
+def test_the_readme_has_python_blocks() -> None:
+    assert len(PYTHON_BLOCKS) >= 2
+
+
+@pytest.mark.parametrize(("line", "code"), PYTHON_BLOCKS, ids=[f"L{n}" for n, _ in PYTHON_BLOCKS])
+def test_readme_python_block(line: int, code: str) -> None:
+    """A block of ``>>>`` lines is a doctest (``...`` = any text); any other block must run."""
+    import doctest
+
+    if code.lstrip().startswith(">>>"):
+        test = doctest.DocTestParser().get_doctest(code, {}, f"README.md:{line}", str(README), line)
+        runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+        report: list[str] = []
+        runner.run(test, out=report.append)
+        assert runner.summarize(verbose=False).failed == 0, "".join(report)
+    else:
+        exec(compile(code, f"README.md:{line}", "exec"), {"__name__": "readme"})
+
+
+def test_ci_runs_the_readme_test_command() -> None:
+    """.ci/run runs the README's test command verbatim, and it installs the docs extra (so the
+    documentation build of tests/test_docs.py runs in CI instead of skipping)."""
+    text = README.read_text(encoding="utf-8")
+    command = re.search(r"Install and run the tests:\n\n```sh\n(.+)\n```", text)
+    assert command, "the README's test command is missing"
+    assert "docs" in re.search(r"\[([\w,]+)\]", command.group(1)).group(1).split(",")
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert command.group(1) in ci, ".ci/run does not run the README's test command"
