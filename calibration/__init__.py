@@ -10,7 +10,7 @@ used (:mod:`camoptics.core.lazy`), so ``import camoptics.calibration`` does not 
 
 ==========================  =======================================================================
 camera models               :class:`CameraModel` (``project``, ``unproject``, the valid region),
-                            :func:`check_valid_region`, :data:`LENS_MODELS`,
+                            :func:`check_valid_region`, :data:`~.LENS_MODELS`,
                             :func:`coefficient_names`
 targets                     :func:`parse_board` (``"chessboard:9x6:25mm"``), :class:`Chessboard`,
                             :class:`Charuco`, :class:`CircleGrid`, :func:`save_board_figure`

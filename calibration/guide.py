@@ -212,10 +212,10 @@ def guide_video(
         The model the calibration solves.
     noise_px : float, optional
         Corner noise, px per coordinate (default: measured by the calibration, else
-        :data:`camoptics.calibration.plan.DEFAULT_NOISE_PX`).
+        :data:`~camoptics.calibration.prediction.DEFAULT_NOISE_PX`).
     max_tilt_deg, margin_px, distance_m
-        The reachable poses (:class:`camoptics.calibration.plan.Reach`; a ``None`` distance
-        takes :func:`~camoptics.calibration.plan.default_distance_range`).
+        The reachable poses (:class:`~camoptics.calibration.reach.Reach`; a ``None`` distance
+        takes :func:`~camoptics.calibration.reach.default_distance_range`).
     min_move : float
         A frame's view is kept when its corners moved by this fraction of the image diagonal
         (median) from the last view kept: a board held still repeats one view.
@@ -230,7 +230,7 @@ def guide_video(
     -------
     dict
         ``frames``, ``views``, ``calibrated``, ``worst_corner_px`` (the predicted worst-corner
-        1-sigma at the end, px), ``next_target`` (a pose of :class:`~camoptics.calibration.plan.BoardPose`
+        1-sigma at the end, px), ``next_target`` (a pose of :class:`~camoptics.calibration.reach.BoardPose`
         form), ``timeline`` (per kept view: frame, views, worst_corner_px), ``out``.
     """
     from camoptics.calibration import plan as planning

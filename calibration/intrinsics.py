@@ -1,4 +1,4 @@
-"""Single-camera calibration: board observations in, a :class:`Calibration` out.
+"""Single-camera calibration: board observations in, a :class:`~camoptics.calibration.intrinsics.Calibration` out.
 
 The solve is OpenCV's (``cv2.calibrateCameraExtended`` for the pinhole family,
 ``cv2.fisheye.calibrate`` for Kannala-Brandt) wrapped in what the usual script lacks:

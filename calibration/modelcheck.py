@@ -203,7 +203,7 @@ def held_terms(
     observations : sequence of Detection
         The observations it was solved from.
     grid : (nx, ny)
-        The grid of :attr:`HeldTermsReport.grid` (that of
+        The grid of ``HeldTermsReport.grid`` (that of
         :func:`camoptics.calibration.uncertainty.uncertainty_summary` by default).
 
     Returns

@@ -206,7 +206,7 @@ class CameraModel:
 
     @property
     def coefficient_names(self) -> tuple[str, ...]:
-        """Names of :attr:`dist` entries (``k1``, ``k2``, ``p1``, ...)."""
+        """Names of ``dist`` entries (``k1``, ``k2``, ``p1``, ...)."""
         return _dist.coefficient_names(self.lens_model)
 
     @property

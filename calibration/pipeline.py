@@ -167,7 +167,7 @@ def save_calibration(path: str | os.PathLike[str], result: CameraCalibration) ->
     """Write the camera file of a :func:`calibrate_camera` result, with its evidence.
 
     ``camera.yaml`` is OpenCV FileStorage (readable by ``cv2.FileStorage``), ``.json`` our JSON
-    (:func:`camoptics.calibration.formats.save_camera`); beside the model they hold the RMS, the
+    (:func:`~camoptics.calibration.formats.opencv.save_camera`); beside the model they hold the RMS, the
     per-view errors, the board, views used and total, outliers, the 1-sigma of every parameter,
     the board warp, the warnings and the projection uncertainty at the centre and corners.
     """

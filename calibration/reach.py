@@ -141,6 +141,7 @@ def outline_px(model: CameraModel, board: Board, T_cam_board: ArrayLike,
     return model.project(board_outline(board, 0.0, n_per_side) @ T[:3, :3].T + T[:3, 3])
 
 def board_centre(board: Board) -> NDArray[np.float64]:
+    """Centre of the board's outline, ``(x, y, 0)`` in board coordinates (metres)."""
     ring = board_outline(board, 0.0, 2)
     return np.array([ring[:, 0].min() + np.ptp(ring[:, 0]) / 2, ring[:, 1].min() + np.ptp(ring[:, 1]) / 2, 0.0])
 

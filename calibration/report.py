@@ -391,7 +391,7 @@ def calibration_trust(
     dict
         ``projection_uncertainty_px`` (:func:`camoptics.calibration.uncertainty.uncertainty_summary`),
         ``intrinsics_std`` (1-sigma per parameter, marginal), ``observation_sigma_px``
-        (per coordinate), ``coverage`` (:meth:`CoverageReport.to_dict`, with ``advice``),
+        (per coordinate), ``coverage`` (:meth:`~.CoverageReport.to_dict`, with ``advice``),
         ``cross_validation`` (when asked), ``lens_model_choice`` (when asked), ``model_check``,
         ``valid_region`` (with ``status`` of each named point: valid, uncertain, outside the
         image circle or without a ray, and why), ``image_circle`` (when given) and ``report``

@@ -122,7 +122,7 @@ class StereoRectifier:
     @classmethod
     def from_rig(cls, rig: Any, left: str | int, right: str | int, **kwargs: Any) -> StereoRectifier:
         """For cameras ``left`` and ``right`` (names or indices) of a
-        :class:`camoptics.calibration.rig.RigCalibration`."""
+        :class:`~camoptics.calibration.rig.model.RigCalibration`."""
         return cls(
             rig.camera(left).model, rig.camera(right).model, rig.T_cam_cam(left, right), **kwargs
         )

@@ -481,7 +481,7 @@ def parse_board(spec: str | os.PathLike[str]) -> Board:
         ``"chessboard:9x6:25mm[:inverted]"`` (inner corners),
         ``"charuco:5x7:40mm:30mm:DICT_5X5_100[:legacy][:inverted]"`` (squares, square, marker),
         ``"circles:4x11:20mm[:10mm]"`` / ``"acircles:4x11:20mm[:14mm]"`` (spacing[, diameter]),
-        or the path of a YAML/JSON file holding :meth:`to_dict` keys (lengths as numbers in
+        or the path of a YAML/JSON file holding ``to_dict()`` keys (lengths as numbers in
         metres or strings with units), or a caliscope ``charuco.toml``.
 
     Returns
@@ -553,7 +553,7 @@ def _length(d: dict[str, Any], *keys: str) -> float:
 
 
 def board_from_dict(d: dict[str, Any]) -> Board:
-    """Build a board from :meth:`to_dict` output (lengths in metres or strings with units)."""
+    """Build a board from ``to_dict()`` output (lengths in metres or strings with units)."""
     if "spec" in d:
         return parse_board(str(d["spec"]))
     kind = str(d.get("type", "")).lower()

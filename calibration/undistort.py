@@ -9,7 +9,7 @@ a ghost copy of the image into the corners.
 :func:`new_camera_matrix` chooses the pinhole camera of the undistorted image with OpenCV's
 ``alpha`` convention (``cv::getOptimalNewCameraMatrix``): ``alpha = 0`` crops to valid pixels only,
 ``alpha = 1`` keeps every source pixel. It computes the image border's rays with the exact
-Newton inverse of :meth:`CameraModel.unproject` (``getOptimalNewCameraMatrix`` uses
+Newton inverse of :meth:`~camoptics.calibration.models.CameraModel.unproject` (``getOptimalNewCameraMatrix`` uses
 ``cv::undistortPoints``' fixed iteration count), handles the fisheye in the same way, and stays
 inside the valid region.
 
@@ -181,7 +181,7 @@ def undistort_points(
         Pixel coordinates in the image of ``model``.
     model : CameraModel
     new_model : CameraModel, optional
-        The undistorted camera (e.g. :attr:`Undistorter.new_model`); default ``model`` without
+        The undistorted camera (e.g. ``Undistorter.new_model``); default ``model`` without
         distortion (``cv2.undistortPoints(..., P=K)``).
 
     Returns

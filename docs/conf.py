@@ -45,6 +45,12 @@ suppress_warnings = [
     "ref.citation",
 ]
 
+# -n (nitpicky): every cross-reference must resolve, except these, which have no page here: the
+# libraries we call (no intersphinx: the build needs no network), a private base class and a
+# type variable shown in a class's bases
+nitpick_ignore_regex = [(r"py:.*", r"(scipy|numpy|cv2|pyamg)(\..*)?")]
+nitpick_ignore = [("py:class", "camoptics.calibration.targets._BoardBase"), ("py:obj", "camoptics.core.batch.R")]
+
 autosummary_generate = True
 # a package page shows its docstring (the table of its public names) and its modules; each name is
 # documented once, on the page of the module that defines it (not again through __all__)
@@ -79,6 +85,44 @@ def _numpydoc_one_template_environment() -> None:
 
 
 _numpydoc_one_template_environment()
+
+def _reexported(app: object, env: object, node: object, contnode: object) -> object:
+    """Resolve a reference to a name a package re-exports (``:func:`calibrate_camera``` in the
+    docstring of ``camoptics.calibration``) to the page of the module that defines it.
+
+    Each name is documented once, where it is defined (``ignore-module-all``), so Sphinx finds
+    no ``camoptics.calibration.calibrate_camera``; the object that name imports tells where it
+    is. Only names under ``camoptics`` whose object is documented resolve; anything else stays
+    a missing reference (an error with ``-n``).
+    """
+    if node.get("refdomain") != "py":  # type: ignore[attr-defined]
+        return None
+    target = node["reftarget"].lstrip("~.")  # type: ignore[index]
+    where = node.get("py:module") or ""  # type: ignore[attr-defined]
+    domain = env.get_domain("py")  # type: ignore[attr-defined]
+    for dotted in (f"{where}.{target}" if where else target, target):
+        if not dotted.startswith("camoptics."):
+            continue
+        parts = dotted.split(".")
+        for i in range(len(parts) - 1, 0, -1):
+            try:
+                obj: object = importlib.import_module(".".join(parts[:i]))
+                for attr in parts[i:]:
+                    obj = getattr(obj, attr)
+            except (ImportError, AttributeError):
+                continue
+            home = f"{getattr(obj, '__module__', '')}.{getattr(obj, '__qualname__', '')}"
+            if home in domain.objects and home != dotted:
+                node["reftarget"] = home  # type: ignore[index]
+                builder = app.builder  # type: ignore[attr-defined]
+                return domain.resolve_xref(env, node["refdoc"], builder, node["reftype"], home, node, contnode)  # type: ignore[index]
+            break
+    return None
+
+
+def setup(app: object) -> None:
+    app.connect("missing-reference", _reexported)  # type: ignore[attr-defined]
+
 
 #: The packages whose modules the API reference and the reference list cover.
 PACKAGES = ("camoptics.optics", "camoptics.core", "camoptics.calibration", "camoptics.radiometry")

@@ -194,7 +194,10 @@ def _matrix(tags: dict[str, Any], name: str, rows: int, cols: int) -> NDArray[np
 
 @dataclass(frozen=True)
 class DngColourProfile:
-    """The colour tags of a 3-channel DNG, ready for :meth:`for_neutral` / :meth:`for_xy`.
+    """The colour tags of a 3-channel DNG.
+
+    :meth:`for_neutral` (a camera neutral) and :meth:`for_xy` (a chromaticity) give the white
+    balance and colour matrices of a white balance.
 
     Attributes
     ----------

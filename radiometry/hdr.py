@@ -1,6 +1,6 @@
 """Merge an exposure bracket into scene radiance, and read/write HDR files.
 
-:func:`merge_hdr` linearises every exposure with a :class:`~camoptics.radiometry.response.ResponseCurve`
+:func:`merge_hdr` linearises every exposure with a :class:`~camoptics.radiometry.response.curve.ResponseCurve`
 (or takes linear raw/float data as it is), then forms the weighted estimate of the relative scene
 irradiance per pixel and channel. Three weightings:
 
@@ -17,7 +17,7 @@ irradiance per pixel and channel. Three weightings:
   photon count ``sum X_j / sum t_j`` over the unclipped frames.
 
 Which samples count is decided as in the response calibration, by
-:func:`camoptics.radiometry.response._stack.observation_mask`: for coded input the black and saturation
+``camoptics.radiometry.response._stack.observation_mask()``: for coded input the black and saturation
 levels are found from the histogram spikes of the bracket itself (or given as codes), and a
 pixel is no observation at an exposure longer than one where it was already saturated; for
 linear input a sample at or above ``saturation`` x the white level is clipped (with the same

@@ -1,7 +1,7 @@
 """Lens figures of a real photo: what its EXIF implies, each figure with the source of its inputs.
 
 :func:`lens_info` reads a photo's metadata (:mod:`camoptics.radiometry.metadata`), finds its camera body
-and lens in Lensfun (:mod:`camoptics.radiometry.lensdb`), and feeds the closed forms of :mod:`optics`:
+and lens in Lensfun (:mod:`camoptics.radiometry.lensdb`), and feeds the closed forms of :mod:`~camoptics.optics`:
 
 ========================  ===============================================================
 figure                    inputs
@@ -272,7 +272,7 @@ def lens_info(
     pixel_pitch: float | None = None,
     wavelength: float = 550e-9,
 ) -> LensInfo:
-    """Derive the lens figures of a photo from its EXIF, Lensfun and the closed forms of :mod:`optics`.
+    """Derive the lens figures of a photo from its EXIF, Lensfun and the closed forms of :mod:`~camoptics.optics`.
 
     Parameters
     ----------

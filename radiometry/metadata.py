@@ -1,8 +1,8 @@
 """What a photo records about its camera, lens and exposure: EXIF of JPEG/TIFF files and of raws.
 
 JPEG and TIFF files are read with Pillow (``Image.getexif``, the EXIF IFD and IFD 0); raw files
-through the raw readers of :mod:`camoptics.radiometry.raw` (their TIFF tags with :func:`read_raw_tags`,
-their make, model, pixel count and LibRaw's values with :func:`read_raw_info`). Every value is
+through the raw readers of :mod:`camoptics.radiometry.raw` (their TIFF tags with :func:`~.read_raw_tags`,
+their make, model, pixel count and LibRaw's values with :func:`~.read_raw_info`). Every value is
 in SI with the unit in its name, and every field says where it came from (``sources``) or, when
 the file records it in a way known to be wrong, what is wrong with it (``problems``); a field
 with neither is missing.

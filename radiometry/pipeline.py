@@ -73,7 +73,7 @@ class CorrectionSettings:
     flats, darks : tuple of str
         Flat-field frames (a measured flat; exclusive with ``vignetting``) and dark frames.
     response : str or None
-        Response-curve JSON for JPEG/8-bit inputs (:class:`camoptics.radiometry.response.ResponseCurve`).
+        Response-curve JSON for JPEG/8-bit inputs (:class:`~camoptics.radiometry.response.curve.ResponseCurve`).
     output_dtype : str
         ``float32`` (values kept, may exceed 1) or ``uint16`` (0..1 -> 0..65535, clipped).
     white_level : float, str or None

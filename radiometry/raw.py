@@ -721,7 +721,7 @@ def read_raw_tags(path: str | os.PathLike[str]) -> dict[str, Any]:
     has a tag wins (TIFF/EP raws such as the DC50's KDC keep their EXIF tags in IFD 0). Values
     are as tifffile gives them: rationals as ``(numerator, denominator)`` tuples. A raw that is
     not a TIFF container (CR3, RAF, ...) gives ``{}``: only LibRaw's values in
-    :attr:`RawInfo.exif` are known for it.
+    ``RawInfo.exif`` are known for it.
 
     Raises
     ------
@@ -1195,7 +1195,7 @@ def colour_matrix(
 ) -> tuple[NDArray[np.float64] | None, dict[str, Any]]:
     """The 3x3 matrix from white-balanced camera RGB to ``colour``, and how it was found.
 
-    For a DNG with colour tags (:attr:`RawInfo.dng_colour`), the DNG specification 1.6,
+    For a DNG with colour tags (``RawInfo.dng_colour``), the DNG specification 1.6,
     chapter 6 (:mod:`camoptics.radiometry.dngcolour`): the white balance's neutral ``1 / m``
     gives its chromaticity and temperature by the specification's iteration, the two
     calibrations (ColorMatrix, ForwardMatrix, CameraCalibration) are interpolated in mired,
@@ -1212,7 +1212,7 @@ def colour_matrix(
     ----------
     info : RawInfo
     colour : str
-        One of :data:`COLOURS`.
+        One of ``COLOURS``.
     multipliers : array_like, optional
         The white-balance multipliers (R, G, B) the image was multiplied by (default 1, 1, 1).
 

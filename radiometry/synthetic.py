@@ -97,7 +97,7 @@ def inverse_response_table(
     bits : int
         Bit depth of the codes.
     levels : int, optional
-        Levels (bins of codes) as a :class:`~camoptics.radiometry.response.ResponseCurve` stores them.
+        Levels (bins of codes) as a :class:`~camoptics.radiometry.response.curve.ResponseCurve` stores them.
 
     Returns
     -------

@@ -881,7 +881,7 @@ def fit_vignetting(
         of it; default the flats' own size.
     max_residual : float or None
         Refuse a model whose corrected flats stay off by more than this beyond noise
-        (:attr:`FlatFieldResidual.beyond_noise_rms`, relative; default 1 %); ``None`` accepts
+        (``FlatFieldResidual.beyond_noise_rms``, relative; default 1 %); ``None`` accepts
         any fit.
 
     Returns

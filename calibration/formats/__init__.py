@@ -119,7 +119,7 @@ def export_camera(
 ) -> Path:
     """Write ``model`` to ``path`` in format ``fmt`` (``opencv``, ``ros``, ``kalibr``, ``colmap``, ``mrcal``,
     ``json``). A model the format cannot represent raises ``ValueError`` saying why; nothing
-    is ever silently dropped. A :class:`CameraFile`'s extras go along to opencv and json."""
+    is ever silently dropped. A ``CameraFile``'s extras go along to opencv and json."""
     _check_format(fmt)
     extras: dict[str, Any] = {}
     if isinstance(model, CameraFile):

@@ -1,5 +1,5 @@
 """The OpenCV 5 baseline: :func:`compare_calibrate_multiview` runs ``cv2.calibrateMultiview`` on
-the same observations as :func:`camoptics.calibration.rig.calibrate_rig` and compares the baselines
+the same observations as :func:`~camoptics.calibration.rig.solve.calibrate_rig` and compares the baselines
 (reference [3] of :mod:`camoptics.calibration.rig`).
 """
 
@@ -30,7 +30,7 @@ def compare_calibrate_multiview(
     ``CALIB_MODEL_FISHEYE``).
 
     Measured with opencv-contrib-python-headless 5.1.0: on pinhole rigs it agrees with
-    :func:`calibrate_rig` (OpenCV's stereo samples: 83.195 vs 83.156 mm; the rendered sample's
+    :func:`~.calibrate_rig` (OpenCV's stereo samples: 83.195 vs 83.156 mm; the rendered sample's
     cam0-cam1: 80.110 vs 80.11 mm, truth 80.106 mm). With a fisheye camera it does not work from
     Python: 4 fisheye coefficients fail the assertion ``'sizes[j]' is 4``, 5 coefficients either
     fail inside ``cv::Mat`` (``m.dims >= 2``) or return rotations ~95 degrees off on the

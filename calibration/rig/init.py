@@ -1,6 +1,6 @@
 """Initialisation of the rig solve: each camera on its own (intrinsics and per-view board poses),
 and the maximum spanning tree of the camera graph that chains the cameras through shared frames
-(steps 1 and 2 of :func:`camoptics.calibration.rig.calibrate_rig`).
+(steps 1 and 2 of :func:`~camoptics.calibration.rig.solve.calibrate_rig`).
 """
 
 from __future__ import annotations

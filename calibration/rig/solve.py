@@ -303,7 +303,7 @@ def calibrate_rig(
     Notes
     -----
     The solve is Levenberg-Marquardt on the analytic sparse Jacobian
-    (:func:`camoptics.calibration.rig.bundle.levenberg_marquardt`, :meth:`_Problem.jacobian`). The
+    (:func:`camoptics.calibration.rig.bundle.levenberg_marquardt`, ``_Problem.jacobian()``). The
     covariance of the parameters is ``sigma^2 (J^T J)^-1`` ([2] eq. 5.10; [1] sec. 10) with
     ``J`` the Jacobian at the solution and ``sigma^2 = sum r^2 / (m - n)`` (per coordinate), or
     the robust forms of ``uncertainty``.

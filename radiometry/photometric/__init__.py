@@ -20,13 +20,13 @@ photometric stereo          :func:`photometric_stereo`, :class:`PhotometricResul
                             :func:`colour_photometric_stereo`, :func:`hayakawa_factorisation`,
                             :func:`estimate_intensities`, :func:`calibrate_lookup_table`,
                             :func:`lookup_normals`
-lights                      :func:`chrome_sphere_lights`, :func:`read_lights`,
+lights                      :func:`chrome_sphere_lights`, :func:`~camoptics.radiometry.photometric.lights.read_lights`,
                             :func:`write_lights`
 surfaces                    :func:`integrate_normals`, :func:`integrate_gradients`,
                             :func:`bilateral_integration`, :func:`principal_curvatures`,
                             :func:`gradients_to_normals`, :func:`normals_to_gradients`,
                             :func:`height_to_normals`
-shape from shading          :func:`shape_from_shading`, :class:`SFSResult`, :func:`evaluate_sfs`
+shape from shading          :func:`shape_from_shading`, ``SFSResult``, :func:`evaluate_sfs`
 reflectance maps            :func:`reflectance_map`, :class:`ReflectanceMap`
 data sets and scenes        :func:`read_photometric_folder`, :func:`read_diligent`,
                             :class:`PhotometricDataset`, :func:`read_normal_map`,

@@ -116,7 +116,7 @@ def calibrate_lookup_table(
     mask : (H, W) bool array
         Pixels to use.
     intensities : (K,) or (K, C), optional
-        Light intensities (as in :func:`photometric_stereo`).
+        Light intensities (as in :func:`~camoptics.radiometry.photometric.stereo.photometric_stereo`).
 
     Returns
     -------

@@ -6,11 +6,11 @@ smoothness term (eq. 3). Differences from OpenCV's ``CalibrateDebevec``:
 
 * **Only observations count.** Weights are the hat of eq. (4) over the valid code range
   (zero at the black and saturation levels found in the data,
-  :func:`camoptics.radiometry.response._stack.detect_clip_levels`), and a pixel is no observation at an
+  ``camoptics.radiometry.response._stack.detect_clip_levels()``), and a pixel is no observation at an
   exposure longer than one where it was already saturated
-  (:func:`camoptics.radiometry.response._stack.observation_mask`): a clipped pixel that reads 252
+  (``camoptics.radiometry.response._stack.observation_mask()``): a clipped pixel that reads 252
   because of noise added after the clip no longer pulls the top of the curve.
-* **Value-stratified sampling** (:func:`camoptics.radiometry.response._stack.sample_pixels`) that
+* **Value-stratified sampling** (``camoptics.radiometry.response._stack.sample_pixels()``) that
   guarantees ``N (P - 1) > levels``, instead of a fixed grid of ~70 pixels.
 * **Sparse normal equations, reduced exactly.** Its normal equations are block-diagonal in the
   ``ln E_i`` unknowns, which are eliminated exactly (Schur complement), leaving an ``L x L``
@@ -258,7 +258,7 @@ def solve_g(
     z : ndarray of int, shape (N, P)
         Code levels of N sample pixels in P exposures.
     obs : ndarray of bool, shape (N, P)
-        Which of them are observations (:func:`camoptics.radiometry.response._stack.observation_mask`).
+        Which of them are observations (``camoptics.radiometry.response._stack.observation_mask()``).
     times_s : ndarray, shape (P,)
         Exposure times in seconds.
     w : ndarray, shape (L,)
@@ -365,7 +365,7 @@ def calibrate_debevec1997(
         Fraction of highest-contrast pixels not sampled.
     noise_correction : bool
         Remove the first-order bias that noise in the observed codes puts on the fitted curve
-        (:func:`radiometry.response.quality.errors_in_variables_correction`; the noise is
+        (:func:`~camoptics.radiometry.response.quality.errors_in_variables_correction`; the noise is
         measured per code from the re-projection residuals, capped at twice the image noise).
         On the six rendered brackets of the tests it takes the worst channel's error from
         0.0046-0.0080 to 0.0035-0.0060 (the toes: -0.03 in ln at code 12 before).

@@ -13,13 +13,13 @@ residual
 
 by Gauss-Newton from the paper's linear least-squares solution, with a step halving that keeps
 ``f`` positive at every observed code. Only pairs whose two samples are both observations
-(:func:`camoptics.radiometry.response._stack.observation_mask`: between the clipping levels found in the
+(``camoptics.radiometry.response._stack.observation_mask()``: between the clipping levels found in the
 data, not already saturated at a shorter exposure) count, weighted by the product of their hat
 weights. The order ``N`` is the one with the lowest held-out error (half the pixels) among the
 monotone fits. With ``refine_ratios=True`` the exposure ratios are refined from the given
 (approximate) ones by alternating with their closed-form log-domain update (the weighted mean
 of ``ln f(M_q) - ln f(M_{q+1})``, shared by the colour channels because the exposure is), with
-the total span of the bracket kept at its given value (see :func:`_fit`).
+the total span of the bracket kept at its given value (see ``_fit()``).
 
 References
 ----------

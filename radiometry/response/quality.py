@@ -201,7 +201,7 @@ def quality_report(
     times_s: NDArray[np.float64] | None = None,
     noise_codes: Sequence[float] | None = None,
 ) -> ResponseQuality:
-    """Figures of merit of a curve on its samples (see :class:`ResponseQuality`).
+    """Figures of merit of a curve on its samples (see :class:`~camoptics.radiometry.response.curve.ResponseQuality`).
 
     Parameters
     ----------

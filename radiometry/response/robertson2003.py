@@ -7,7 +7,7 @@ Alternates the two closed-form steps of [1]_ (section 3):
 
 with the paper's Gaussian-like weight ``w(z) = exp(-4 (z - c)^2 / c^2)``, here centred on the
 valid code range and zero outside it and for non-observations
-(:func:`camoptics.radiometry.response._stack.observation_mask`).
+(``camoptics.radiometry.response._stack.observation_mask()``).
 
 The paper's iteration has no term that ties neighbouring levels together, so on real 8-bit
 data each level's estimate follows its own noise, the curve is jagged (54-75 decreasing steps
@@ -21,12 +21,12 @@ typical value by that much) are smoothed by the penalised least-squares fit
 ``min sum_m a_m (u_m - ln I(m))^2 + lambda sum_m w_m^2 (u_{m-1} - 2 u_m + u_{m+1})^2``,
 
 with ``a_m`` the level's squared hat weights summed over its observations and ``lambda`` the
-same data-scaled ratio ``kappa`` as :mod:`radiometry.response.debevec1997` (a pentadiagonal
+same data-scaled ratio ``kappa`` as :mod:`~camoptics.radiometry.response.debevec1997` (a pentadiagonal
 solve), then kept monotone (weighted isotonic regression). The iteration is then a fixed map;
 Anderson acceleration (depth 12) reaches ``tol`` in 9-13 iterations on the rendered brackets of
 the tests and 7-24 on memorial, taipei and frobisher (the plain iteration: 45-300). The
 converged curve gets the errors-in-variables correction of
-:func:`radiometry.response.quality.errors_in_variables_correction`. Levels that no pixel
+:func:`~camoptics.radiometry.response.quality.errors_in_variables_correction`. Levels that no pixel
 shows are filled by the smoother (never NaN, unlike OpenCV's ``CalibrateRobertson``:
 opencv/opencv#18180).
 
@@ -276,7 +276,7 @@ def calibrate_robertson2003(
         Smoothness-to-data weight ratio of the regularised response step.
     noise_correction : bool
         The errors-in-variables correction of the converged curve, as in
-        :func:`radiometry.response.debevec1997.calibrate_debevec1997`.
+        :func:`~camoptics.radiometry.response.debevec1997.calibrate_debevec1997`.
     mask, black, saturation, bit_depth, levels, seed
         As in :func:`camoptics.radiometry.response.debevec1997.calibrate_debevec1997`.
 

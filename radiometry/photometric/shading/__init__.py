@@ -3,10 +3,10 @@
 :func:`shape_from_shading` dispatches by ``method=`` to one module per paper:
 
 ``"ikeuchi-horn"``
-    :mod:`.ikeuchi_horn1981`, the iterative minimisation of brightness error plus smoothness in
+    ``ikeuchi_horn1981``, the iterative minimisation of brightness error plus smoothness in
     stereographic coordinates with occluding-contour boundary conditions (Woodham eqs. 17-22).
 ``"strips"``
-    :mod:`.horn_strips`, Horn's characteristic-strip expansion (Woodham eqs. 15-16) from a small
+    ``horn_strips``, Horn's characteristic-strip expansion (Woodham eqs. 15-16) from a small
     curve around a singular point.
 
 :func:`evaluate_sfs` reports the errors of Zhang et al. 1999 (mean and standard deviation of the

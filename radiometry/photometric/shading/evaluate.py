@@ -66,7 +66,7 @@ def evaluate_sfs(
     *,
     max_emittance: float = np.deg2rad(75.0),
 ) -> SFSErrors:
-    """Compare an :class:`SFSResult` with a scene's true normals and height (pixels).
+    """Compare an ``SFSResult`` with a scene's true normals and height (pixels).
 
     Parameters
     ----------

@@ -30,13 +30,13 @@ Convergence of that iteration is slow (information diffuses in from the boundary
 starting from the upsampled coarser solution (a standard multiresolution acceleration, not part
 of the 1981 paper; ``levels=1`` gives the plain method). The coarse levels are relaxed by the
 1981 iteration; the finest level is then minimised directly by Gauss-Newton steps with a sparse
-direct solve (:func:`_gauss_newton`), which reaches the fixed point in tens of steps instead of
+direct solve (``_gauss_newton()``), which reaches the fixed point in tens of steps instead of
 thousands of sweeps: a 128 x 128 vase in 2-5 s instead of 32-55 s (measured on a loaded 2-core
 machine). Starting Gauss-Newton at the coarsest level instead finds other local minima of the
 non-convex functional (8.2 deg against 3.5 on the vase lit from (0.3, 0.2, 1)).
 
 Boundary slant: a boundary pixel's centre lies inside the occluding contour, so its normal is not
-yet tangent to the view; by default each is held at its own slant (:func:`boundary_slant`: the
+yet tangent to the view; by default each is held at its own slant (``boundary_slant()``: the
 distance to the contour over the local inscribed radius) rather than on the circle
 ``f^2 + g^2 = 4``. Measured (128 px renders, true albedo; mean angular error): vase lit from the
 viewer 3.27 -> 3.25 deg, vase lit from (0.3, 0.2, 1) 4.15 -> 3.50, sphere 4.03 -> 2.96.
@@ -104,7 +104,7 @@ def occluding_boundary_fg(
     """Stereographic boundary values on the occluding contour: ``(f, g) = -radius u``.
 
     ``radius=None``: the radius ``2 tan(slant / 2)`` of each pixel's own slant
-    (:func:`boundary_slant`).
+    (``boundary_slant()``).
 
     Returns
     -------
@@ -401,7 +401,7 @@ def ikeuchi_horn1981(
         Pyramid levels (default: halve until the object is about 16 pixels across).
     boundary_radius : float, optional
         Radius of the boundary values in the (f, g) plane; 2 puts them on the occluding contour
-        itself. Default: each boundary pixel's own slant (:func:`boundary_slant`), since its
+        itself. Default: each boundary pixel's own slant (``boundary_slant()``), since its
         centre lies inside the contour (82 deg, radius 1.75, on a 58 px sphere).
     singular_points : bool, optional
         Hold pixels at least ``singular_threshold`` times the maximum brightness at the light's
@@ -421,7 +421,7 @@ def ikeuchi_horn1981(
         a 29 px sphere (1.5 px: 3.0 deg).
     solver : {"gauss-newton", "jacobi"}
         ``"gauss-newton"`` (default): minimise eq. 22 on each pyramid level by Gauss-Newton
-        steps with a sparse direct solve (:func:`_gauss_newton`); ``"jacobi"``: the 1981
+        steps with a sparse direct solve (``_gauss_newton()``); ``"jacobi"``: the 1981
         iteration (``iterations`` sweeps a level).
     steps : int
         Most Gauss-Newton steps on the finest level.
