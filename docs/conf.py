@@ -39,7 +39,6 @@ exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
 myst_heading_anchors = 3
 myst_enable_extensions = ["colon_fence"]
 suppress_warnings = [
-    "myst.xref_missing",  # the README links to repository files, not to pages
     # a module's References list the papers the whole module follows; numpydoc wants each one
     # cited in that docstring's own text, which a module overview need not do
     "ref.citation",
