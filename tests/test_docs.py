@@ -24,6 +24,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import ROOT
@@ -82,8 +83,11 @@ def test_docstring_examples(name: str) -> None:
         return
     runner = doctest.DocTestRunner(optionflags=DOCTEST_FLAGS)
     report: list[str] = []
-    for t in tests:
-        runner.run(t, out=report.append)
+    # numpy's own print format: importing colour-science (which some functions do when called,
+    # e.g. in other tests) switches numpy to its 1.13 format for the whole process
+    with np.printoptions(legacy=False):
+        for t in tests:
+            runner.run(t, out=report.append)
     result = runner.summarize(verbose=False)
     assert result.failed == 0, "".join(report)
 

@@ -255,11 +255,14 @@ def test_readme_python_block(line: int, code: str) -> None:
     """A block of ``>>>`` lines is a doctest (``...`` = any text); any other block must run."""
     import doctest
 
+    import numpy as np
+
     if code.lstrip().startswith(">>>"):
         test = doctest.DocTestParser().get_doctest(code, {}, f"README.md:{line}", str(README), line)
         runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
         report: list[str] = []
-        runner.run(test, out=report.append)
+        with np.printoptions(legacy=False):  # importing colour-science switches it to 1.13
+            runner.run(test, out=report.append)
         assert runner.summarize(verbose=False).failed == 0, "".join(report)
     else:
         exec(compile(code, f"README.md:{line}", "exec"), {"__name__": "readme"})
