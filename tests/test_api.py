@@ -172,3 +172,16 @@ def test_scalars_in_python_floats_out():
     # the optics calculators, the falloff, the gradient-space maps and the reflectance maps at least
     assert len(checked) >= 40, f"only {len(checked)} functions could be called with scalars: {checked}"
     assert not bad, "; ".join(bad)
+
+
+@pytest.mark.parametrize("name", PACKAGES)
+def test_no_package_attribute_hides_a_submodule(name):
+    """``pkg.sub`` is the submodule (its notes and references are what the API reference shows),
+    not a function of the same name imported into the package."""
+    pkg = importlib.import_module(name)
+    hidden = []
+    for m in pkgutil.iter_modules(pkg.__path__):
+        sub = importlib.import_module(f"{name}.{m.name}")
+        if getattr(pkg, m.name) is not sub:
+            hidden.append(m.name)
+    assert not hidden, f"{name}: {hidden} name something else than the submodule"

@@ -3,10 +3,10 @@
 :func:`shape_from_shading` dispatches by ``method=`` to one module per paper:
 
 ``"ikeuchi-horn"``
-    ``ikeuchi_horn1981``, the iterative minimisation of brightness error plus smoothness in
+    :mod:`.ikeuchi_horn1981`, the iterative minimisation of brightness error plus smoothness in
     stereographic coordinates with occluding-contour boundary conditions (Woodham eqs. 17-22).
 ``"strips"``
-    ``horn_strips``, Horn's characteristic-strip expansion (Woodham eqs. 15-16) from a small
+    :mod:`.horn_strips`, Horn's characteristic-strip expansion (Woodham eqs. 15-16) from a small
     curve around a singular point.
 
 :func:`evaluate_sfs` reports the errors of Zhang et al. 1999 (mean and standard deviation of the
@@ -29,8 +29,11 @@ from camoptics.radiometry.photometric.shading._common import (
     make_shading,
 )
 from camoptics.radiometry.photometric.shading.evaluate import SFSErrors, evaluate_sfs
-from camoptics.radiometry.photometric.shading.horn_strips import horn_strips
-from camoptics.radiometry.photometric.shading.ikeuchi_horn1981 import ikeuchi_horn1981
+
+# imported under other names: the package's attributes horn_strips and ikeuchi_horn1981 stay the
+# modules (with their notes and references), not the functions of the same names
+from camoptics.radiometry.photometric.shading.horn_strips import horn_strips as _strips
+from camoptics.radiometry.photometric.shading.ikeuchi_horn1981 import ikeuchi_horn1981 as _ikeuchi_horn
 
 __all__ = [
     "METHODS",
@@ -43,8 +46,8 @@ __all__ = [
 
 #: Shape-from-shading methods by name.
 METHODS: dict[str, Callable[..., SFSResult]] = {
-    "ikeuchi-horn": ikeuchi_horn1981,
-    "strips": horn_strips,
+    "ikeuchi-horn": _ikeuchi_horn,
+    "strips": _strips,
 }
 
 

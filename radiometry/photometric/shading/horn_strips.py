@@ -278,7 +278,7 @@ def horn_strips(
     reach : float
         A pixel is valid when a strip sample lies within this many pixels of it.
     seeds : int
-        Number of singular points to start strips from (``singular_pixels()``; those where no
+        Number of singular points to start strips from (:func:`singular_pixels`; those where no
         convex quadratic fits are skipped). With more than one, the strip heights of different
         seeds have different unknown constants, so ``height`` is None (integrate the normals).
 

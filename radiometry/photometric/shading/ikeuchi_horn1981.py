@@ -36,7 +36,7 @@ machine). Starting Gauss-Newton at the coarsest level instead finds other local 
 non-convex functional (8.2 deg against 3.5 on the vase lit from (0.3, 0.2, 1)).
 
 Boundary slant: a boundary pixel's centre lies inside the occluding contour, so its normal is not
-yet tangent to the view; by default each is held at its own slant (``boundary_slant()``: the
+yet tangent to the view; by default each is held at its own slant (:func:`boundary_slant`: the
 distance to the contour over the local inscribed radius) rather than on the circle
 ``f^2 + g^2 = 4``. Measured (128 px renders, true albedo; mean angular error): vase lit from the
 viewer 3.27 -> 3.25 deg, vase lit from (0.3, 0.2, 1) 4.15 -> 3.50, sphere 4.03 -> 2.96.
@@ -104,7 +104,7 @@ def occluding_boundary_fg(
     """Stereographic boundary values on the occluding contour: ``(f, g) = -radius u``.
 
     ``radius=None``: the radius ``2 tan(slant / 2)`` of each pixel's own slant
-    (``boundary_slant()``).
+    (:func:`boundary_slant`).
 
     Returns
     -------
@@ -401,7 +401,7 @@ def ikeuchi_horn1981(
         Pyramid levels (default: halve until the object is about 16 pixels across).
     boundary_radius : float, optional
         Radius of the boundary values in the (f, g) plane; 2 puts them on the occluding contour
-        itself. Default: each boundary pixel's own slant (``boundary_slant()``), since its
+        itself. Default: each boundary pixel's own slant (:func:`boundary_slant`), since its
         centre lies inside the contour (82 deg, radius 1.75, on a 58 px sphere).
     singular_points : bool, optional
         Hold pixels at least ``singular_threshold`` times the maximum brightness at the light's
