@@ -1,7 +1,8 @@
 """Sphinx configuration of the camoptics documentation site.
 
-Build: ``sphinx-build -W -b html docs docs/_build/html`` (warnings are errors; CI builds it in
-tests/test_docs.py, from a copy). About 35 s of CPU for ~100 pages; ``sphinx.ext.viewcode`` (the
+Build: ``sphinx-build -W -n -b html docs docs/_build/html`` (warnings are errors, every
+cross-reference must resolve; CI builds it in tests/test_docs.py, from a copy). About 40 s of CPU
+for ~100 pages; ``sphinx.ext.viewcode`` (the
 highlighted source of every module) would add 13 s and is left out: every page names its module,
 and the source is in the repository. The API reference is generated from the docstrings (numpydoc), the tour is
 the README, and the list of papers is gathered from every docstring's References section when
