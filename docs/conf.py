@@ -2,11 +2,11 @@
 
 Build: ``sphinx-build -W -n -b html docs docs/_build/html`` (warnings are errors, every
 cross-reference must resolve; CI builds it in tests/test_docs.py, from a copy). About 40 s of CPU
-for ~100 pages; ``sphinx.ext.viewcode`` (the
-highlighted source of every module) would add 13 s and is left out: every page names its module,
-and the source is in the repository. The API reference is generated from the docstrings (numpydoc), the tour is
-the README, and the list of papers is gathered from every docstring's References section when
-the site is built (``references.md``), so it cannot drift from the code.
+for ~100 pages; ``sphinx.ext.viewcode`` (the highlighted source of every module) would add 13 s
+and is left out: every page names its module, and the source is in the repository. The API
+reference is generated from the docstrings (numpydoc), the tour is the README, and the list of
+papers is gathered from every docstring's References section when the site is built
+(``references.md``), so it cannot drift from the code.
 """
 
 from __future__ import annotations
