@@ -11,6 +11,9 @@
   cross-validation (does the half-vs-half difference shrink towards what noise predicts?), not
   by RMS, which always drops with more parameters.
 
+The cross-validation and the choice of a lens model follow mrcal [1]_; telling the user where
+the data is missing follows the coverage bars of ROS ``camera_calibration`` [2]_.
+
 References
 ----------
 .. [1] D. Kogan, mrcal documentation, "Tour of mrcal: choosing a lens model" and "Differencing":

@@ -3,7 +3,8 @@
 Two calibrations of the same camera never share a coordinate frame exactly: each solve places the
 mathematical camera slightly differently inside the housing. :func:`projection_diff` therefore
 first fits the small transform (a rotation, for points at infinity) that best maps one model's
-rays onto the other's over a *focus region*, as mrcal's ``projection_diff`` does, and then reports
+rays onto the other's over a *focus region*, as mrcal's ``projection_diff`` does [1]_ (the
+rotation by Kabsch's method [2]_), and then reports
 how far apart the two models project every point of the image.
 
 :func:`cross_validate` calibrates two disjoint halves of the views and compares them: where the

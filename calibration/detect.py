@@ -1,14 +1,14 @@
 """Find calibration targets in images and videos.
 
-Chessboards are found with OpenCV's sector-based detector (``findChessboardCornersSB``) and, when
-it misses a board, the classic ``findChessboardCorners``; every corner is then refined at full
-resolution with ``cornerSubPix`` using a search window sized from the **local square size in
-pixels** (a fixed 11 x 11 window reaches the neighbouring corner where squares are small and
-misplaces corners by up to 7.7 px on OpenCV's left02.jpg, measured against
-``findChessboardCornersSB``: squares there are 21-60 px, and the 23 x 23 px window reaches the
-next corner).
+Chessboards are found with OpenCV's sector-based detector (``findChessboardCornersSB``, after
+Duda and Frese [1]_) and, when it misses a board, the classic ``findChessboardCorners``; every
+corner is then refined at full resolution with ``cornerSubPix`` (a Förstner-type [2]_ gradient fit)
+using a search window sized from the **local square size in pixels** (a fixed 11 x 11 window reaches
+the neighbouring corner where squares are small and misplaces corners by up to 7.7 px on OpenCV's
+left02.jpg, measured against ``findChessboardCornersSB``: squares there are 21-60 px, and the 23 x
+23 px window reaches the next corner).
 Big images are searched on a reduced copy and refined at full resolution. ChArUco boards use
-``cv2.aruco.CharucoDetector`` (OpenCV >= 4.7 API); mirrored frames and boards printed white on
+``cv2.aruco.CharucoDetector`` (OpenCV >= 4.7 API [3]_); mirrored frames and boards printed white on
 black are detected automatically. Each image runs under a time bound, so an image without a board
 (or one that sends a detector into a long search, opencv/opencv#23558) cannot hang a batch.
 

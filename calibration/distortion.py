@@ -3,8 +3,10 @@
 Everything here works on *normalised* coordinates (the pinhole image plane at z = 1, before the
 camera matrix); :class:`camoptics.calibration.models.CameraModel` adds the camera matrix and the image.
 
-Forward maps follow OpenCV exactly (``cv::projectPoints`` and ``cv::fisheye::projectPoints``).
-The inverse maps use a vectorised Newton iteration with the analytic Jacobian, iterated to
+Forward maps follow OpenCV [1]_ exactly (``cv::projectPoints`` and ``cv::fisheye::projectPoints``).
+The radial-tangential terms are Brown's [3]_, the fisheye model Kannala and Brandt's [2]_ and
+the sensor tilt OpenCV's ``computeTiltProjectionMatrix`` [4]_. The inverse maps use a vectorised
+Newton iteration with the analytic Jacobian, iterated to
 convergence, rather than the fixed-count fixed-point iteration of ``cv::undistortPoints``, so that
 ``distort(undistort(q)) == q`` to machine precision wherever the map is invertible.
 

@@ -13,6 +13,9 @@ frame of the output shows, in the calibration report's colours:
 - an inset of the coverage so far: corners per cell of an 8x6 grid, coloured as the report's
   coverage map (``magma_r``).
 
+Showing the coverage live follows ROS ``camera_calibration`` [1]_; showing the user the next
+pose follows Peng and Sturm's Calibration Wizard [2]_.
+
 References
 ----------
 .. [1] ROS ``camera_calibration``: a live display of coverage while a board is waved (the idea of

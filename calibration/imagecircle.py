@@ -4,12 +4,14 @@ A circular fisheye images a disc: the sensor's corners stay black whatever the s
 board view can ever reach them and no lens model is asked to describe them. Two things follow:
 
 - :func:`estimate_image_circle` finds the disc in the calibration images themselves (their mean
-  is bright inside and black outside), so that the coverage advice does not ask for views in the
+  is bright inside and black outside: Otsu's threshold [3]_, then Kasa's circle fit [2]_ to the
+  edge), so that the coverage advice does not ask for views in the
   corners and the uncertainty report says *why* a corner has no figure;
 - :func:`valid_region` is mrcal's valid-intrinsics region: the part of the image where the
   projection uncertainty (1-sigma, worst direction, at infinity) stays below a threshold,
-  1 px by default, as ``mrcal-calibrate-cameras``' first ``--valid-intrinsics-region-parameters``
-  value; outside it the model is extrapolated or undetermined.
+  1 px by default, as ``mrcal-calibrate-cameras``' [1]_ first
+  ``--valid-intrinsics-region-parameters`` value; outside it the model is extrapolated or
+  undetermined.
 
 References
 ----------

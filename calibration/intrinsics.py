@@ -1,7 +1,7 @@
 """Single-camera calibration: board observations in, a :class:`~camoptics.calibration.intrinsics.Calibration` out.
 
-The solve is OpenCV's (``cv2.calibrateCameraExtended`` for the pinhole family,
-``cv2.fisheye.calibrate`` for Kannala-Brandt) wrapped in what the usual script lacks:
+The solve is OpenCV's (``cv2.calibrateCameraExtended``, Zhang's method [1]_, for the pinhole family,
+``cv2.fisheye.calibrate`` for Kannala-Brandt [2]_) wrapped in what the usual script lacks:
 
 - **outlier rejection** on by default: points whose residual lies far outside the residual
   distribution (robust sigma from the median absolute residual) are dropped and the camera is
@@ -16,7 +16,7 @@ The solve is OpenCV's (``cv2.calibrateCameraExtended`` for the pinhole family,
   distortion folds among the observed corners (OpenCV's RATIONAL model on ordinary data) is
   re-solved with its higher terms fixed at zero and the fact is reported, never returned silently;
 - **parameter covariance** from the Jacobian at the solution (Gauss-Newton approximation,
-  ``sigma^2 (J^T J)^-1`` with ``sigma^2`` the residual variance), reported by parameter name;
+  ``sigma^2 (J^T J)^-1`` with ``sigma^2`` the residual variance [3]_), reported by parameter name;
 - clear errors for degenerate input: too few views, all views nearly parallel to the image
   plane (focal length unobservable), mixed image sizes (the odd images are skipped by name).
 

@@ -11,7 +11,7 @@ collects the evidence that the model is too simple (or too rich) and gives a ver
    state gives the value the data asks for and its 1-sigma, and the step's effect on the
    projection at the image centre and corners (the model error the held value hides) is
    compared with the projection uncertainty. The variance is the larger of the usual
-   ``sigma^2 (J^T J)^-1`` and the cluster-robust sandwich over views (Liang and Zeger 1986):
+   ``sigma^2 (J^T J)^-1`` and the cluster-robust sandwich over views (Liang and Zeger 1986 [2]_):
    corner errors of one view are correlated, and the sandwich lets them be.
 2. **Cross-validated gain of a richer model** (:func:`heldout_errors`). K-fold over views: each
    fold is calibrated without its views, the held-out views' poses are fitted with the fold's
@@ -34,7 +34,9 @@ predicts held-out views better by more than 5 % in mean square at more than 3 st
 or when the halves differ more than 3x their predicted 1-sigma where the data is; ``overfit``
 when the simpler model predicts held-out views better at more than 3 standard errors; otherwise
 ``adequate``. A held term the data cannot pin down, and a significant residual pattern (p <
-1e-6), are reported as *risks*. Measured (``z`` of the held k3, half-vs-half ratio):
+1e-6), are reported as *risks*. The approach is mrcal's (cross-validation, not RMS, judges a lens
+model [1]_); the K-fold scoring follows Hastie et al. [3]_ and the Gauss-Newton step of a freed
+term Hartley and Zisserman [4]_. Measured (``z`` of the held k3, half-vs-half ratio):
 
 =========================================  ==========  ================  ===================
 set                                        model       evidence          verdict

@@ -2,13 +2,13 @@
 
 :class:`CameraModel` is the one object the rest of camoptics passes around for a calibrated
 camera. It projects camera-frame points to pixels exactly as ``cv2.projectPoints`` /
-``cv2.fisheye.projectPoints`` do, unprojects pixels to unit rays by Newton's method (an exact
+``cv2.fisheye.projectPoints`` [2]_ do, unprojects pixels to unit rays by Newton's method (an exact
 inverse within the valid region), and knows where its distortion map is monotone and invertible
 (:meth:`CameraModel.valid_mask`, :func:`check_valid_region`).
 
 Conventions (``docs/conventions.md``): pixel ``(x, y) = (column, row)`` with the centre of the
-top-left pixel at (0, 0); camera frame x right, y down, z forward; image size ``(width, height)``;
-distortion coefficients in OpenCV order.
+top-left pixel at (0, 0); camera matrix ``K`` as Hartley and Zisserman's [3]_; camera frame x right,
+y down, z forward; image size ``(width, height)``; distortion coefficients in OpenCV [1]_ order.
 
 References
 ----------

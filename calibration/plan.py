@@ -9,8 +9,9 @@
 - :func:`simulate_capture`: the uncertainty a whole planned capture (a list of poses, or a
   capture recipe of :func:`recipe_poses`: K views at a distance and tilt) would give.
 
-The predictions are :mod:`camoptics.calibration.prediction`'s; the reachable set and the pose
-conventions :mod:`camoptics.calibration.reach`'s (both re-exported here).
+The idea is mrcal's study of a calibration dance [1]_ and the next-pose guidance of Peng and
+Sturm's Calibration Wizard [2]_. The predictions are :mod:`camoptics.calibration.prediction`'s; the
+reachable set and the pose conventions :mod:`camoptics.calibration.reach`'s (both re-exported here).
 
 References
 ----------

@@ -8,7 +8,8 @@
 - :func:`write_previews`: both into a folder.
 
 The figures use the report's palette, axes, colour maps (``magma_r`` for counts, log ``viridis``
-with white contours for the uncertainty) and resolution (:mod:`camoptics.calibration.report`).
+with white contours for the uncertainty, as mrcal's uncertainty map [1]_) and resolution
+(:mod:`camoptics.calibration.report`).
 
 References
 ----------

@@ -5,17 +5,19 @@ noise and on *where the boards were*: the Jacobian of the reprojection residuals
 intrinsics and every board pose, evaluated at the solution. Nothing in it needs the images, so
 it can be evaluated for boards not yet captured: project the board corners through the camera at
 the planned poses, build the same Jacobian, assume a corner noise (pixels per coordinate,
-measured on the views already captured or assumed) and propagate. That is mrcal's "dance" study
-and the prediction step of Calibration Wizard.
+measured on the views already captured or assumed) and propagate. That is mrcal's "dance" study [1]_
+and the prediction step of Calibration Wizard [2]_.
 
 :func:`predicted_covariance` does it through :func:`~camoptics.calibration.uncertainty.parameter_covariance`
 itself. :class:`CapturePredictor` is the same number in block form, fast enough to score
 thousands of candidate poses: with the normal matrix ``[[U, W], [W^T, V]]`` (``U`` intrinsics,
-``V`` block-diagonal over views) and ``S = U - W V^-1 W^T`` (the Schur complement), the
+``V`` block-diagonal over views) and ``S = U - W V^-1 W^T`` (the Schur complement of bundle
+adjustment [3]_), the
 covariance of a projection whose gradient is ``[a_0, a_1 .. a_M]`` is
 ``sigma^2 (g S^-1 g^T + sum_i a_i V_i^-1 a_i^T)`` with ``g = a_0 - sum_i a_i V_i^-1 W_i^T``; adding a
 view adds one term to each sum. :func:`planning_model` chooses the camera to evaluate it with
-when the current estimate cannot be trusted beyond its data.
+when the current estimate cannot be trusted beyond its data (its radial trend extrapolated
+through the lowest-order undistortion term, as Fitzgibbon models distortion [4]_).
 
 References
 ----------

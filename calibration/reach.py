@@ -1,10 +1,11 @@
 """Where a calibration board can be held: reachable poses, candidates, random draws.
 
-A pose is *reachable* when the board's printed pattern and a strip of its white border lie
-wholly in the image (a margin inside it), inside the lens model's valid region, every point of
-the board within a distance range (the depth of field of :func:`focus_limits` when the lens is
-known, intersected with the room), and the board tilted at most ``max_tilt_deg`` against the
-line of sight.
+Boards parallel to the image plane leave the focal length unobservable (Zhang [1]_), so
+candidates are tilted. A pose is *reachable* when the board's printed pattern and a strip of its
+white border lie wholly in the image (a margin inside it), inside the lens model's valid region,
+every point of the board within a distance range (the depth of field of :func:`focus_limits`,
+Greenleaf's [2]_, when the lens is known, intersected with the room), and the board tilted at most
+``max_tilt_deg`` against the line of sight.
 
 Conventions: ``T_cam_board`` is the 4x4 transform from the board frame (as ``camoptics board``
 draws it: x along the first count, y along the second, z into the board, metres) to the OpenCV

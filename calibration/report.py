@@ -4,7 +4,8 @@
 field, the residual histogram, the coverage map, the distortion field, the projection-uncertainty
 map and, when given, the cross-validation difference map, under a header with the lens model, the
 RMS, the views used, the outliers and the uncertainty at the centre and the corners. The page has
-no external resources and a responsive layout (images scale to the viewport width).
+no external resources and a responsive layout (images scale to the viewport width). The plots
+follow mrcal's residual and uncertainty views [1]_.
 
 References
 ----------

@@ -3,27 +3,29 @@ model (OpenCV's pinhole family, Kannala-Brandt, the splined stereographic model)
 on the distortion terms (regularisation), and the board's deformation, on scipy's sparse least
 squares.
 
-OpenCV's ``calibrateCamera`` / ``fisheye.calibrate`` find the starting point; this solve then
-minimises::
+OpenCV's ``calibrateCamera`` / ``fisheye.calibrate`` find the starting point; this solve
+(Marquardt's damped normal equations [4]_ on sparse Jacobians) then minimises::
 
     sum_i |q_i - project(theta, T_i, P_i(w))|^2  +  sum_j (sigma (L theta - b)_j)^2
 
 over the intrinsics ``theta``, the board poses ``T_i`` and the board warp ``w``, where ``sigma``
 is the observation noise per coordinate (pixels). The second sum is the negative log of a
 Gaussian prior ``L theta - b ~ N(0, I)`` scaled to the data term (both are ``-2 sigma^2 log p``),
-so the solution is the posterior mode, and :func:`camoptics.calibration.uncertainty.parameter_covariance`
-with the same prior gives its posterior covariance (the spread *and* the bias the prior can
-introduce, on average over lenses the prior describes).
+so the solution is the posterior mode [2]_, and
+:func:`camoptics.calibration.uncertainty.parameter_covariance` with the same prior gives its
+posterior covariance (the spread *and* the bias the prior can introduce, on average over lenses the
+prior describes).
 
 The priors (:func:`distortion_prior`):
 
-- **pinhole and fisheye models**: each distortion coefficient ``~ N(0, s^2)`` (mrcal regularises
-  the same terms, each in its own unit; its rational denominator terms ``k4..k6`` five times
-  harder); the principal point ``~ N(image centre, (0.1 W)^2)`` (mrcal's "centre pixel" term);
+- **pinhole and fisheye models**: each distortion coefficient ``~ N(0, s^2)`` (mrcal [1]_
+  regularises the same terms, each in its own unit; its rational denominator terms ``k4..k6``
+  five times harder); the principal point ``~ N(image centre, (0.1 W)^2)`` (mrcal's "centre
+  pixel" term);
 - **the splined model**: each control value's radial and tangential parts (mrcal's directional
   regularisation: tangential ten times harder, which removes curl from the correction field), a
   smoothness penalty on the second differences of the control grid along x and y (a discrete
-  thin-plate energy: in data-free regions the field continues as a plane instead of wiggling),
+  thin-plate energy [3]_: in data-free regions the field continues as a plane instead of wiggling),
   and the same principal-point term.
 
 Why the prior is off by default (``calibrate(regularization=False)``), measured with renders of

@@ -1,16 +1,17 @@
 """The splined stereographic lens model: a B-spline correction field over the stereographic
 projection, after mrcal's ``LENSMODEL_SPLINED_STEREOGRAPHIC``.
 
-A camera-frame point ``p`` is first projected stereographically (normalised, focal length 1)::
+The model is mrcal's [1]_. A camera-frame point ``p`` is first projected stereographically [3]_
+(normalised, focal length 1)::
 
     theta = atan2(|p_xy|, p_z),    u = p_xy / |p_xy| * 2 tan(theta / 2) = 2 p_xy / (|p| + p_z),
 
-then corrected by two B-spline surfaces ``du = (du_x(u), du_y(u))`` whose control points lie on a
-regular ``Nx x Ny`` grid in ``u``, and finally ``q = f (u + du) + c``. With every control point at 0
-the model is the plain stereographic projection. The grid spacing is set by ``fov_x_deg``: the
-in-bounds region (where each spline patch is centred on its knots) spans ``|u_x| <=
-2 tan(fov_x / 4)`` and the same knot spacing vertically; outside it the nearest edge patch is
-extrapolated, which keeps the projection continuous.
+then corrected by two uniform B-spline [2]_ surfaces ``du = (du_x(u), du_y(u))`` whose control
+points lie on a regular ``Nx x Ny`` grid in ``u``, and finally ``q = f (u + du) + c``. With every
+control point at 0 the model is the plain stereographic projection. The grid spacing is set by
+``fov_x_deg``: the in-bounds region (where each spline patch is centred on its knots) spans
+``|u_x| <= 2 tan(fov_x / 4)`` and the same knot spacing vertically; outside it the nearest edge
+patch is extrapolated, which keeps the projection continuous.
 
 This module evaluates the model with its analytic derivatives. The control points are stored as
 the distortion vector of :class:`camoptics.calibration.models.CameraModel` in mrcal's order (for knot row

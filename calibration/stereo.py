@@ -1,7 +1,7 @@
 """Stereo rectification of any camera pair of a rig: pinhole, fisheye, or one of each.
 
-:class:`StereoRectifier` computes the rectifying rotations and projections once
-(``cv2.stereoRectify`` for two pinhole cameras, ``cv2.fisheye.stereoRectify`` for two fisheyes;
+:class:`StereoRectifier` computes the rectifying rotations and projections once [1]_
+(``cv2.stereoRectify`` [2]_ for two pinhole cameras, ``cv2.fisheye.stereoRectify`` for two fisheyes;
 for a mixed pair the rotations depend on the extrinsics only, so ``cv2.stereoRectify`` is run on
 the distortion-free cameras and each camera's own lens model builds its remap table), builds
 both remap tables once and applies them to any number of image pairs. Corresponding points then

@@ -3,7 +3,7 @@
 Rendering is by inverse mapping: for each output sample, the pixel is unprojected to a ray
 (:meth:`camoptics.calibration.models.CameraModel.unproject`), the ray is intersected with the board plane,
 and the board texture is sampled there. Every pixel is supersampled (``supersample`` x
-``supersample`` samples on a regular sub-pixel grid, box-filtered), which is the antialiasing
+``supersample`` samples on a regular sub-pixel grid, box-filtered [1]_), which is the antialiasing
 that keeps edges, and so corners, where the geometry puts them. Blur, vignetting and noise are
 applied afterwards. The ground truth is the forward projection of the board points, so it is
 exact by construction.

@@ -6,9 +6,9 @@ string, and how to draw itself (a texture for the synthetic renderer, a printabl
 Board frame (docs/conventions.md, "Boards"): x along the first count, y along the second,
 z = 0 on the board and pointing into it. Chessboards are counted in **inner corners**
 (``chessboard:9x6:25mm`` has 9 x 6 inner corners, the first corner at the origin); ChArUco boards
-in **squares** (``charuco:5x7:40mm:30mm:DICT_5X5_100[:legacy]``, origin at the outer corner of
+[2]_ in **squares** (``charuco:5x7:40mm:30mm:DICT_5X5_100[:legacy]``, origin at the outer corner of
 the board, as ``cv2.aruco.CharucoBoard``); circle grids in circles
-(``circles:4x11:20mm``, ``acircles:4x11:20mm``, OpenCV's ``findCirclesGrid`` layouts).
+(``circles:4x11:20mm``, ``acircles:4x11:20mm``, OpenCV's [1]_ ``findCirclesGrid`` layouts).
 
 Examples
 --------

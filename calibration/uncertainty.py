@@ -1,13 +1,15 @@
 """Calibration uncertainty: parameter covariance and projection uncertainty, mrcal-style.
 
 A low RMS says nothing about the image corners. This module propagates the noise of the observed
-corners through the calibration solve to the *projection* of a fixed point, as mrcal does:
+corners through the calibration solve to the *projection* of a fixed point, as mrcal does [1]_:
 
 1. The Jacobian ``J = d residuals / d b`` of the reprojection residuals over the full state
    ``b = (intrinsics, rvec_0, tvec_0, ..., rvec_{M-1}, tvec_{M-1})`` (OpenCV's Rodrigues vectors
-   ``T_cam_board`` for every view), evaluated at the solution.
+   ``T_cam_board`` for every view), evaluated at the solution (OpenCV's ``projectPoints`` gives it
+   [3]_).
 2. The observation noise ``sigma`` (pixels, per coordinate) estimated from the inlier residuals.
-3. ``Var(b) = sigma^2 (J^T J)^-1``: the covariance of the whole state. The intrinsics' covariance
+3. ``Var(b) = sigma^2 (J^T J)^-1``: the covariance of the whole state [2]_ (with a prior, the
+   posterior covariance [4]_). The intrinsics' covariance
    is the intrinsics block *of that inverse* (marginalised over the poses), not the inverse of the
    intrinsics block of ``J^T J`` (which would condition on known poses and be far too small).
 4. The projection of a point fixed to the camera housing. Board frames are the only physically

@@ -6,7 +6,7 @@ pixels whose ray lies beyond a fold of the distortion map (see
 :func:`camoptics.calibration.models.check_valid_region`) are masked out, so a degenerate model never paints
 a ghost copy of the image into the corners.
 
-:func:`new_camera_matrix` chooses the pinhole camera of the undistorted image with OpenCV's
+:func:`new_camera_matrix` chooses the pinhole camera of the undistorted image with OpenCV's [1]_
 ``alpha`` convention (``cv::getOptimalNewCameraMatrix``): ``alpha = 0`` crops to valid pixels only,
 ``alpha = 1`` keeps every source pixel. It computes the image border's rays with the exact
 Newton inverse of :meth:`~camoptics.calibration.models.CameraModel.unproject` (``getOptimalNewCameraMatrix`` uses

@@ -1,10 +1,11 @@
 """Public names of a package imported on first use (PEP 562), so that importing the package is cheap.
 
-A package's ``__init__.py`` lists its public names in ``__all__`` and imports them under
-``if TYPE_CHECKING:`` (which type checkers and readers see); :func:`lazy_exports` reads that block
-and imports each name from its module the first time it is asked for. ``import
-camoptics.calibration`` therefore costs nothing, while ``from camoptics.calibration import
-CameraModel`` imports OpenCV (as :mod:`camoptics.calibration.models` does).
+The mechanism is a module ``__getattr__`` [1]_. A package's ``__init__.py`` lists its public names
+in ``__all__`` and imports them under ``if TYPE_CHECKING:`` (which type checkers and readers see);
+:func:`lazy_exports` reads that block and imports each name from its module the first time it is
+asked for. ``import camoptics.calibration`` therefore costs nothing, while ``from
+camoptics.calibration import CameraModel`` imports OpenCV (as :mod:`camoptics.calibration.models`
+does).
 
 References
 ----------

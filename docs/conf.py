@@ -39,11 +39,6 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
 myst_heading_anchors = 3
 myst_enable_extensions = ["colon_fence"]
-suppress_warnings = [
-    # a module's References list the papers the whole module follows; numpydoc wants each one
-    # cited in that docstring's own text, which a module overview need not do
-    "ref.citation",
-]
 
 # -n (nitpicky): every cross-reference must resolve, except these, which have no page here: the
 # libraries we call (no intersphinx: the build needs no network), a private base class and a

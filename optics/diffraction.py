@@ -1,6 +1,8 @@
 """Diffraction and exposure: Airy disk, diffraction-limited aperture, sharpest aperture, EV.
 
-All lengths in metres.
+All lengths in metres. The Airy disk is Born and Wolf's [1]_, the exposure values those of
+ISO 2720 and ISO 12232 [2]_, and the sharpest aperture balances defocus against diffraction as
+Merklinger does [3]_.
 
 References
 ----------

@@ -2,8 +2,9 @@
 
 Thin-lens model, all lengths in metres. ``f`` focal length, ``N`` f-number, aperture
 ``D = f / N``, ``s`` (the lecture's ``o``) the focus distance, ``c`` the acceptable circle of
-confusion. The exact forms follow the lecture and DOFMaster (Greenleaf 1950); the ``s >> f``
-approximations are available with ``approximate=True``.
+confusion. The exact forms follow the lecture [1]_ and DOFMaster (Greenleaf 1950 [2]_); the ``s >>
+f`` approximations are available with ``approximate=True``. The hyperfocal distance is
+Kingslake's [3]_.
 
 References
 ----------

@@ -2,7 +2,9 @@
 
 All lengths in metres. The camera frame is x right, y down, z forward (``docs/conventions.md``);
 the image plane sits at distance ``f`` behind the pinhole and image coordinates are expressed as
-the upright (virtual) image at ``z = f``, so ``x' = f x / z`` with no sign flip.
+the upright (virtual) image at ``z = f``, so ``x' = f x / z`` with no sign flip. Projection,
+magnification and vanishing points follow the lecture [1]_; the pinhole size rules are the
+lecture's, Rayleigh's [2]_ and the Airy disk's [3]_.
 
 References
 ----------

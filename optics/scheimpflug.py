@@ -2,9 +2,11 @@
 
 Geometry in the camera's vertical plane, lengths in metres and angles in radians. The lens is
 tilted by ``tilt`` about a horizontal axis through its centre; the sensor stays perpendicular to
-the camera's line of sight. Merklinger's hinge rule: the plane of focus, the lens's front focal
+the camera's line of sight. Merklinger's [1]_ hinge rule: the plane of focus, the lens's front focal
 plane and the plane through the lens parallel to the sensor meet in one line, the *hinge line*,
-at distance ``J = f / sin(tilt)`` from the lens (below it for a forward, downward tilt).
+at distance ``J = f / sin(tilt)`` from the lens (below it for a forward, downward tilt). With
+Scheimpflug's rule [2]_ (the sensor plane, the lens plane and the plane of focus meet in one line)
+it fixes the plane of focus.
 
 References
 ----------

@@ -1,7 +1,9 @@
 """Sensor formats: sizes, crop factors and the default circle of confusion (diagonal / 1500).
 
 The table lives in ``data/sensor_formats.csv`` (installed as ``camoptics_data``); see
-``data/README.md`` for its sources. Lengths in metres.
+``data/README.md`` for its sources. Lengths in metres. The circle of confusion is the modern
+form of the Zeiss formula [1]_; a crop factor is Lensfun's [2]_ (full-frame diagonal over the
+sensor's).
 
 References
 ----------

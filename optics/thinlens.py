@@ -2,7 +2,9 @@
 
 All lengths in metres, angles in radians. Distances are measured from the lens: the object
 distance ``o`` in front of it, the image distance ``i`` behind it, both positive for a real object
-and a real image. An object at infinity is ``math.inf``.
+and a real image. An object at infinity is ``math.inf``. The lens law, magnification, two-lens
+systems and f-number follow the lecture [1]_ and Szeliski [2]_; the angle of view and its
+close-focus correction Kingslake [3]_.
 
 References
 ----------

@@ -7,7 +7,7 @@ module reads the raw IFD with tifffile instead: 2-3x faster on public test DNGs 
 colorchart.dng 7-10 ms against LibRaw's 20 ms; imageio/test_images' Blackmagic.dng, four JPEG
 tiles decoded on two threads, in about 55 ms against 135 ms).
 
-What it reproduces of LibRaw's unpack: the active area (``ActiveArea``, LibRaw's
+What it reproduces of LibRaw's unpack [2]_: the active area (``ActiveArea``, LibRaw's
 ``raw_image_visible``), the ``LinearizationTable`` (entries past its end repeat the last, as
 LibRaw's ``linear_table``), black levels per CFA position (``BlackLevel`` with
 ``BlackLevelRepeatDim`` 1x1 or 2x2), ``WhiteLevel``, the CFA pattern, ``AsShotNeutral`` and the

@@ -12,7 +12,7 @@ channels of this file. The matrices for a white balance are found as the specifi
    ``XYZtoCamera = AB CC CM``, take its xy, and repeat until it moves by less than 1e-7.
 2. The interpolation weight of calibration 1 is linear in inverse correlated colour
    temperature (mired) between the two calibration illuminants' temperatures, clamped to
-   [0, 1] outside them: ``g = (1/T - 1/T2) / (1/T1 - 1/T2)``. T comes from xy by Robertson's
+   [0, 1] outside them: ``g = (1/T - 1/T2) / (1/T1 - 1/T2)``. T comes from xy by Robertson's [3]_
    method (``colour.temperature.uv_to_CCT_Robertson1968``). ColorMatrix, CameraCalibration
    and ForwardMatrix are each interpolated with g, and ``XYZtoCamera = AB CC CM``, as the
    specification defines CM, CC and FM (the SDK interpolates the products ``AB CC_n CM_n``
@@ -22,12 +22,12 @@ channels of this file. The matrices for a white balance are found as the specifi
 3. With ForwardMatrices: ``CameraToXYZ_D50 = FM D inverse(AB CC)``, where
    ``D = inverse(diagonal(inverse(AB CC) neutral))`` white-balances the reference camera and
    FM is normalised so that FM (1, 1, 1) is the D50 white. Without them:
-   ``CameraToXYZ_D50 = CA inverse(AB CC CM)``, CA the linear Bradford adaptation from the white
+   ``CameraToXYZ_D50 = CA inverse(AB CC CM)``, CA the linear Bradford adaptation [4]_ from the white
    balance's xy to D50 (with the scale of ``XYZtoCamera`` fixed so that D50 white reaches 1 in
    its largest camera channel).
 
-The scale and the details where the specification leaves a choice follow the Adobe DNG SDK 1.6
-(``dng_color_spec.cpp``): the camera neutral is scaled so that its largest channel is 1 (a
+The scale and the details where the specification [1]_ leaves a choice follow the Adobe DNG SDK
+1.6 (``dng_color_spec.cpp`` [2]_): the camera neutral is scaled so that its largest channel is 1 (a
 neutral whose largest raw channel is at white maps to Y = 1), the illuminants' temperatures are
 the SDK's nominal ones (Standard light A 2850 K, D65 6500 K, ...), a profile with one matrix
 (or two under one temperature) is used alone, and D50 is xy (0.3457, 0.3585). One difference

@@ -1,7 +1,8 @@
 """DNG opcodes: the OpcodeList1/2/3 processing of the DNG specification 1.6, chapter 7.
 
-A DNG can carry three lists of processing steps its writer could not apply (lens shading of
-phones, lens distortion and vignetting, bad pixels), each for one stage of the raw pipeline:
+The specification [1]_ gives the lists and their parameters. A DNG can carry three lists of
+processing steps its writer could not apply (lens shading of phones, lens distortion and vignetting,
+bad pixels), each for one stage of the raw pipeline:
 
 - **OpcodeList1** (tag 51008): on the raw image as stored, before linearisation (the whole
   stored IFD, ActiveArea included, integer values);
@@ -32,7 +33,7 @@ ID   opcode                 what it does here
 Anything else (WarpFisheye, TrimBounds, WarpRectilinear2, ...) is skipped and listed when
 flagged optional, and refused (with ``--no-opcodes`` as the way out) when not.
 
-Coordinates follow the DNG SDK 1.6 where the specification leaves room: a GainMap's map
+Coordinates follow the DNG SDK 1.6 [2]_ where the specification leaves room: a GainMap's map
 coordinates are relative to the whole stage image with pixel centres at ``(row + 0.5) / H``
 and the map clamped at its edges; FixVignetteRadial's r is the distance of a pixel centre from
 ``(cx W, cy H)`` over the largest distance from that centre to an image corner;

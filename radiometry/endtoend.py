@@ -15,6 +15,8 @@ everything a user captures to characterise a camera and then measure a surface:
                   the true normals and height on the undistorted pixel grid of the true camera
 ================  ==========================================================================
 
+The vignetting is the image irradiance's ``cos^4`` [3]_ times a polynomial, the response is
+recovered as Debevec and Malik do [2]_ and the surface by Woodham's photometric stereo [1]_.
 :func:`run_capture_set` then does what a user does with those files: calibrate the camera,
 fit the response, fit the vignetting, correct the photometric captures with the correction
 pipeline (:mod:`camoptics.radiometry.pipeline`: linearise, flat-field, undistort), run photometric stereo

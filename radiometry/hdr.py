@@ -5,13 +5,13 @@
 irradiance per pixel and channel. Three weightings:
 
 * ``"robertson"`` (default with a response): the maximum-likelihood estimate of Robertson,
-  Borman & Stevenson (2003, eq. 8), ``E = sum_j w_j t_j X_j / sum_j w_j t_j^2`` with ``X_j`` the
-  linearised value: longer exposures, which collect more light and so have a better
+  Borman & Stevenson (2003, eq. 8) [1]_, ``E = sum_j w_j t_j X_j / sum_j w_j t_j^2`` with ``X_j``
+  the linearised value: longer exposures, which collect more light and so have a better
   signal-to-noise ratio, weigh more (the ``t_j^2`` factor);
-* ``"debevec"``: Debevec & Malik (1997, eq. 6), the hat-weighted mean of ``ln X_j - ln t_j``;
-* ``"noise"`` (default for linear input): the noise-optimal weights of Granados et al. (2010)
-  and Hasinoff et al. (2010) for linear raw values, ``w_j = t_j^2 / var(X_j)`` with the sensor's
-  variance ``var(X) = a X + b`` (shot noise and read noise, in normalised units), estimated
+* ``"debevec"``: Debevec & Malik (1997, eq. 6) [2]_, the hat-weighted mean of ``ln X_j - ln t_j``;
+* ``"noise"`` (default for linear input): the noise-optimal weights of Granados et al. (2010) [3]_
+  and Hasinoff et al. (2010) [4]_ for linear raw values, ``w_j = t_j^2 / var(X_j)`` with the
+  sensor's variance ``var(X) = a X + b`` (shot noise and read noise, in normalised units), estimated
   from the bracket itself (:func:`estimate_linear_noise`): where read noise matters the short
   exposures weigh less than their ``t_j``, and in the shot-noise limit the estimate is the
   photon count ``sum X_j / sum t_j`` over the unclipped frames.
@@ -26,7 +26,7 @@ exposure (saturated: a lower bound) or the longest (black), and is counted in th
 the output is always finite.
 
 Alignment and ghosts: ``align=True`` registers the exposures to the middle one with OpenCV's
-median-threshold-bitmap alignment (Ward 2003, ``cv2.createAlignMTB``; integer translations).
+median-threshold-bitmap alignment (Ward 2003 [5]_, ``cv2.createAlignMTB``; integer translations).
 ``ghost_threshold_stops`` flags pixels whose well-exposed estimates disagree with the merged
 value by more than that many stops (moving content) and takes them from the one best-exposed
 frame instead.

@@ -14,7 +14,8 @@ Nikon_uncompressed.nef, letmaik/rawpy's RAW_KODAK_DC50.KDC; see also the LibRaw 
   data: the default decode clips 87.5 % of it. Non-CFA files are recognised, and a white level
   below the data maximum is replaced by the full range of the data's bit depth.
 
-Steps: read the mosaic -> subtract black (or a dark frame) -> scale by white -> demosaic
+The scaling and the camera matrix follow dcraw [1]_ and the DNG colour mapping [3]_. Steps:
+read the mosaic -> subtract black (or a dark frame) -> scale by white -> demosaic
 (``half``: one pixel per CFA quad; ``bilinear``/``ea``: OpenCV on the scaled mosaic, the fast
 path; ``vng``/``ppg``/``ahd``/``dcb``/``dht``/``aahd``: LibRaw with the linear recipe) -> white
 balance -> colour (camera RGB, CIE XYZ or linear sRGB).

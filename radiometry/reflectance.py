@@ -5,7 +5,7 @@ Two kinds of quantity live here, and their names say which:
 - ``*_brdf(normals, light, view, ...)``: the bidirectional reflectance distribution function
   ``f`` in **1/sr** (radiance out per unit irradiance in), symmetric in ``light`` and ``view``
   (Helmholtz reciprocity).
-- reflectance functions ``phi(normals, light, view, ...)``: Woodham's dimensionless
+- reflectance functions ``phi(normals, light, view, ...)``: Woodham's [1]_ dimensionless
   ``phi(i, e, g)``, the image brightness of a surface element lit by a distant source of unit
   intensity, scaled so that a white (albedo 1) Lambertian surface facing the light gives 1. For a
   BRDF, ``phi = pi * f * cos(i)``. These are what a renderer and a reflectance map use:
@@ -18,6 +18,9 @@ light, ``view`` from the surface to the viewer (default ``(0, 0, 1)``). Angles a
 :data:`REFLECTANCE_FUNCTIONS` maps a name (``"lambertian"``, ``"phi3"``, ``"oren-nayar"``, ...) to
 its reflectance function; :func:`reflectance_function` binds parameters, as
 ``reflectance_function("torrance-sparrow", sigma=0.2)``.
+
+The models: Torrance-Sparrow [2]_, Oren-Nayar [3]_, Lommel-Seeliger (Hapke [6]_), and Shafer's
+dichromatic model [4]_ with the separation of Klinker et al. [5]_.
 
 References
 ----------

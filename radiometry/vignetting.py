@@ -4,15 +4,15 @@ The model of the relative illumination of pixel (x, y), channel c, is
 
     V_c(x, y) = [cos^4(alpha(x, y))] * (1 + k1_c r^2 + k2_c r^4 + k3_c r^6)
 
-where alpha is the pixel's ray angle to the optical axis from a calibrated
-:class:`camoptics.calibration.models.CameraModel` (optional term, :func:`camoptics.radiometry.falloff.natural_falloff`)
-and the polynomial is Lensfun's ``pa`` model (Pablo d'Angelo, Hugin): ``C_d = C_s * (1 + k1 r^2 +
-k2 r^4 + k3 r^6)``. **r is normalised to the half-diagonal**: r = 1 at the centre of the corner
-pixel, measured from the centre (principal point, image centre or fitted). Lensfun's distortion
-radius is normalised differently (half the short side); only the vignetting convention is used
-here. Measured against lensfunpy 1.18's ``Modifier``: centre ((W-1)/2, (H-1)/2) and half-diagonal
-``hypot(W-1, H-1)/2`` reproduce it to 7.3e-5 (float32); the alternatives (W/2, hypot(W, H)/2)
-are off by 1-4e-2.
+(the cos^4 law [2]_ times a radial polynomial, as d'Angelo [3]_) where alpha is the pixel's ray
+angle to the optical axis from a calibrated :class:`camoptics.calibration.models.CameraModel`
+(optional term, :func:`camoptics.radiometry.falloff.natural_falloff`) and the polynomial is
+Lensfun's [1]_ ``pa`` model (Pablo d'Angelo, Hugin): ``C_d = C_s * (1 + k1 r^2 + k2 r^4 + k3 r^6)``.
+**r is normalised to the half-diagonal**: r = 1 at the centre of the corner pixel, measured from the
+centre (principal point, image centre or fitted). Lensfun's distortion radius is normalised
+differently (half the short side); only the vignetting convention is used here. Measured against
+lensfunpy 1.18's ``Modifier``: centre ((W-1)/2, (H-1)/2) and half-diagonal ``hypot(W-1, H-1)/2``
+reproduce it to 7.3e-5 (float32); the alternatives (W/2, hypot(W, H)/2) are off by 1-4e-2.
 
 Calibrations are keyed by (focal length, f-number, focus distance) and interpolated as Lensfun's
 ``lfLens::InterpolateVignetting`` does: inverse-distance weighting with power 3.5 in the space
@@ -25,7 +25,8 @@ length, ``(1 + a r^2)^-2``, and stores that pinhole as the camera.
 
 The fit's quality figure is the residual of the corrected flats over every tile, and the worst
 tile (:func:`flat_field_residual`); dust is left out by :func:`dust_mask`, which looks for small
-dark local dips after removing everything radial and smooth, so it cannot take a falloff the
+dark local dips (hysteresis thresholds, as Canny's [4]_) after removing everything radial and
+smooth, so it cannot take a falloff the
 model misses for dust (the earlier Tukey reweighting of the model's own residual did, and
 reported 1.3 % where the corrected flats were 7 % off).
 

@@ -49,8 +49,8 @@ MODULES = _modules()
 @pytest.mark.slow
 def test_the_docs_build_without_warnings(tmp_path: Path) -> None:
     """About 40 s of CPU (~100 pages); a warning (a bad RST line, an unresolved reference, a
-    page outside every toctree) fails the build. (docs/conf.py still suppresses one category,
-    ref.citation: a module's References that its own text does not cite.)"""
+    citation its docstring does not cite, a page outside every toctree) fails the build; no
+    warning category is suppressed."""
     if importlib.util.find_spec("sphinx") is None or importlib.util.find_spec("numpydoc") is None:
         pytest.skip("Sphinx/numpydoc are not installed (pip install -e '.[docs]')")
     shutil.copytree(ROOT / "docs", tmp_path / "docs", ignore=shutil.ignore_patterns("_build", "api", "references.md"))

@@ -2,7 +2,7 @@
 
 COLMAP puts the centre of the top-left pixel at (0.5, 0.5), camoptics (OpenCV, ROS, mrcal) at
 (0, 0): **cx and cy are 0.5 px larger in COLMAP** (``docs/conventions.md``). This module is the
-only place that shift happens.
+only place that shift happens. The line format and the models are COLMAP's [1]_.
 
 Models written: ``OPENCV`` (fx, fy, cx, cy, k1, k2, p1, p2) for ``opencv4`` and for ``opencv5``
 with k3 = 0; ``FULL_OPENCV`` (+ k3, k4, k5, k6) for ``opencv5`` and ``opencv8`` (zero k4..k6 make

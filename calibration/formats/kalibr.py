@@ -1,10 +1,11 @@
 """Kalibr ``camchain.yaml``: cameras ``cam0``, ``cam1``, ... with intrinsics and rig extrinsics.
 
-Per camera (Kalibr ``ConfigReader.py``): ``camera_model`` (we write ``pinhole``),
-``intrinsics: [fu, fv, pu, pv]``, ``distortion_model`` (``radtan``: k1, k2, p1, p2 exactly as
-OpenCV's 4-term model; ``equidistant``: OpenCV's fisheye k1..k4), ``distortion_coeffs``,
-``resolution: [w, h]``, ``rostopic``, and for cameras after the first ``T_cn_cnm1`` (4x4,
-mapping camera n-1 coordinates to camera n; our ``T_a_b`` convention with a = n, b = n-1).
+Per camera (Kalibr ``ConfigReader.py`` [1]_, and the wiki's "Yaml formats" [2]_): ``camera_model``
+(we write ``pinhole``), ``intrinsics: [fu, fv, pu, pv]``, ``distortion_model`` (``radtan``: k1, k2,
+p1, p2 exactly as OpenCV's 4-term model; ``equidistant``: OpenCV's fisheye k1..k4),
+``distortion_coeffs``, ``resolution: [w, h]``, ``rostopic``, and for cameras after the first
+``T_cn_cnm1`` (4x4, mapping camera n-1 coordinates to camera n; our ``T_a_b`` convention with a = n,
+b = n-1).
 
 Kalibr's radtan has no k3 and no rational terms: a model that needs them is refused, not
 truncated. The ``omni``, ``ds``, ``eucm`` and ``fov`` models have no OpenCV equivalent and are

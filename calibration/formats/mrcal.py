@@ -7,7 +7,7 @@ the older duplicate ``extrinsics`` too, for mrcal < 2.5), ``imagersize`` ``[w, h
 ``lens_model`` for ``lensmodel``; the ``DISTORTION_`` prefix for ``LENSMODEL_``). mrcal shares our
 pixel convention (top-left pixel centre at 0).
 
-mrcal's ``LENSMODEL_OPENCV4/5/8/12`` are OpenCV's pinhole models, and our splined model
+mrcal's ``LENSMODEL_OPENCV4/5/8/12`` [1]_ are OpenCV's pinhole models, and our splined model
 (:mod:`camoptics.calibration.splined`) is its ``LENSMODEL_SPLINED_STEREOGRAPHIC_order=.._Nx=.._Ny=..
 _fov_x_deg=..`` with the same parameters in the same order (both ways). mrcal has **no
 Kannala-Brandt (OpenCV fisheye) model** and no tilted-sensor terms: its wide-angle models are

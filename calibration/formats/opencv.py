@@ -2,8 +2,8 @@
 
 The file is what ``samples/cpp/calibration.cpp``'s ``saveCameraParams`` writes (``image_width``,
 ``image_height``, ``camera_matrix``, ``distortion_coefficients``, ``avg_reprojection_error``,
-``per_view_reprojection_errors``, ...), so ``cv2.FileStorage`` and OpenCV's own samples read it,
-plus ``lens_model`` and whatever else the caller passes (covariance, board, tool version).
+``per_view_reprojection_errors``, ...), so ``cv2.FileStorage`` [2]_ and OpenCV's own samples [1]_
+read it, plus ``lens_model`` and whatever else the caller passes (covariance, board, tool version).
 
 The reader also takes the minimal files OpenCV's samples and tutorials write (image size, camera
 matrix and distortion only; ``%YAML:1.0`` headers; the tutorial's ``fisheye_model: 1``; the

@@ -6,16 +6,16 @@ COLMAP ``rigs.txt`` + ``cameras.txt``, written and read back.
   ``camera_matrix``, ``distortion_coefficients``, plus ``name``, ``T_cam_ref`` and the 1-sigma
   uncertainties) in a ``cameras`` sequence, and a ``rig`` section (reference camera, board,
   RMS, per-pair baselines, residuals and baseline uncertainty). ``cv2.FileStorage`` reads it.
-* **Kalibr camchain**: ``cam0``, ``cam1``, ... with ``T_cn_cnm1`` = ``T_cam_ref[n] @
+* **Kalibr camchain** [1]_: ``cam0``, ``cam1``, ... with ``T_cn_cnm1`` = ``T_cam_ref[n] @
   inv(T_cam_ref[n-1])`` (camera n-1 coordinates to camera n), written through
   :mod:`camoptics.calibration.formats.kalibr`.
 * **ROS stereo pair**: two ``camera_info`` files whose ``rectification_matrix`` and
   ``projection_matrix`` are the stereo rectification's ``R1/P1`` and ``R2/P2``; the right
-  camera's ``P[0, 3] = Tx = -fx' B`` (``sensor_msgs/CameraInfo.msg``).
-* **COLMAP rigs**: ``cameras.txt`` (:mod:`camoptics.calibration.formats.colmap`, half-pixel shift there)
-  and ``rigs.txt`` with one rig whose reference sensor is the reference camera and whose other
-  sensors carry ``sensor_from_rig`` = ``T_cam_ref`` as a Hamilton quaternion ``QW QX QY QZ`` and
-  ``TX TY TZ`` (COLMAP >= 3.12, ``src/colmap/scene/reconstruction_io_text.cc``
+  camera's ``P[0, 3] = Tx = -fx' B`` (``sensor_msgs/CameraInfo.msg`` [2]_).
+* **COLMAP rigs** [3]_: ``cameras.txt`` (:mod:`camoptics.calibration.formats.colmap`, half-pixel
+  shift there) and ``rigs.txt`` with one rig whose reference sensor is the reference camera and
+  whose other sensors carry ``sensor_from_rig`` = ``T_cam_ref`` as a Hamilton quaternion ``QW QX QY
+  QZ`` and ``TX TY TZ`` (COLMAP >= 3.12, ``src/colmap/scene/reconstruction_io_text.cc``
   ``WriteRigsText``).
 
 References

@@ -1,12 +1,13 @@
 """ROS ``camera_info`` YAML (``camera_calibration_parsers``), read and written.
 
-Keys (``parse_yml.cpp``): ``image_width``, ``image_height``, ``camera_name``, ``camera_matrix``
+Keys (``parse_yml.cpp`` [1]_): ``image_width``, ``image_height``, ``camera_name``, ``camera_matrix``
 (3x3), ``distortion_model``, ``distortion_coefficients`` (1xN), ``rectification_matrix`` (3x3),
 ``projection_matrix`` (3x4); matrices are ``{rows, cols, data}`` maps, row-major, without
 OpenCV's ``dt`` (so ``cv2.FileStorage`` opens the file but ``node.mat()`` fails, and our reader
-uses PyYAML). Distortion models: ``plumb_bob`` (k1, k2, t1, t2, k3), ``rational_polynomial``
+uses PyYAML). Distortion models [2]_: ``plumb_bob`` (k1, k2, t1, t2, k3), ``rational_polynomial``
 (8, or OpenCV's 12/14), ``equidistant`` (the fisheye k1..k4). A missing model is ``plumb_bob``,
-as in the ROS reader. ROS uses OpenCV's pixel convention (top-left pixel centre at 0).
+as in the ROS reader and calibrator [3]_. ROS uses OpenCV's pixel convention (top-left pixel centre
+at 0).
 
 For a single camera the projection matrix is the undistorted image's camera matrix, as the ROS
 calibrator computes it (``alpha = 0``: only valid pixels), with zero translation.

@@ -8,14 +8,15 @@ Pipeline (:func:`calibrate_rig`):
 2. the cameras are chained through shared board views: a maximum spanning tree over the camera
    graph (edge weight = number of frames two cameras see together) rooted at the reference
    camera gives every ``T_cam_ref`` as a product of pairwise ``T_cam_board @ inv(T_other_board)``
-   averages; a camera that never shares a frame with another is named in the error;
-3. ONE joint bundle adjustment over every camera's intrinsics (mixed lens models allowed: a
+   averages (rotations averaged as quaternions [4]_); a camera that never shares a frame with
+   another is named in the error;
+3. ONE joint bundle adjustment [1]_ over every camera's intrinsics (mixed lens models allowed: a
    fisheye next to pinholes), every ``T_cam_ref`` (the reference fixed at identity, which fixes the
    gauge) and one board pose ``T_ref_board`` per frame, with :func:`scipy.optimize.least_squares`
    and a sparse Jacobian pattern (``jac_sparsity``), alternated with outlier rejection;
 4. the 1-sigma uncertainty of every parameter from ``sigma^2 (J^T J)^-1`` with ``sigma`` the
-   per-coordinate noise estimated from the residuals (Hartley & Zisserman sec. 5.2.3 / 18.1), and
-   propagated to rotations (degrees, as a small rotation applied to ``R_cam_ref``), translations
+   per-coordinate noise estimated from the residuals (Hartley & Zisserman [2]_ sec. 5.2.3 / 18.1),
+   and propagated to rotations (degrees, as a small rotation applied to ``R_cam_ref``), translations
    (metres) and baselines.
 
 Conventions (``docs/conventions.md``): ``T_a_b`` maps frame-b coordinates to frame a; camera 0
@@ -27,7 +28,8 @@ rigid transforms, their robust mean, :func:`relative_transform`), ``model`` (the
 :class:`RigCamera` and :class:`RigCalibration`), ``init`` (single-camera initialisation and the
 camera spanning tree, steps 1-2), ``solve`` (:func:`calibrate_rig`: the joint bundle adjustment
 and its uncertainties, steps 3-4) and ``compare`` (:func:`compare_calibrate_multiview`, the
-OpenCV 5 baseline). Everything public is importable from :mod:`camoptics.calibration.rig` itself.
+OpenCV 5 baseline, ``cv::calibrateMultiview`` [3]_). Everything public is importable from
+:mod:`camoptics.calibration.rig` itself.
 
 References
 ----------

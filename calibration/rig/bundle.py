@@ -2,6 +2,8 @@
 analytic Jacobian, and the covariance of its solution with the correlation of the corner errors
 of one frame allowed for.
 
+The solver is Levenberg-Marquardt as Madsen et al. give it [1]_, on the sparse structure of
+bundle adjustment [2]_; the covariance is the cluster-robust sandwich of Liang and Zeger [3]_.
 The rig problem is small in parameters (9-15 intrinsics a camera, 6 a camera pose, 6 a board
 pose: a few hundred) and large in residuals (thousands), with a sparse Jacobian. The normal
 matrix ``J^T J`` is therefore formed from the sparse ``J`` and solved densely: each iteration costs

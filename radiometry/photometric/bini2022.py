@@ -9,8 +9,8 @@ with its *own* normal, once forwards and once backwards (one-sided differences):
 where ``g`` is the gradient of the height (orthographic) or of the log depth (perspective,
 :func:`camoptics.radiometry.photometric.integrate.log_depth_gradients`) and ``s_i`` the factor that puts the
 equation in units of the normal (``n_z``, or ``f |n_c . r|`` in perspective): the form
-``n_z dz = -n_x`` of the paper. With ``w = 1/2`` both sides count equally and the solution is the
-smooth (quadratic) one. Bilateral weights
+``n_z dz = -n_x`` of the paper [1]_. With ``w = 1/2`` both sides count equally and the solution is
+the smooth (quadratic) one. Bilateral weights
 
     w_i = sigmoid(k ((s_i d_i^-)^2 - (s_i d_i^+)^2)),   d^+ / d^- = forward / backward difference,
 

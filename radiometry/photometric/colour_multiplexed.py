@@ -1,7 +1,7 @@
 """One-shot photometric stereo: three lights of three colours in one RGB image.
 
-Woodham notes that "an equivalent to photometric stereo can also be achieved in a single view by
-using multiple sources that can be separated by color". With three distant lamps of different
+Woodham [1]_ notes that "an equivalent to photometric stereo can also be achieved in a single view
+by using multiple sources that can be separated by color". With three distant lamps of different
 spectra switched on together, camera channel ``c`` of a Lambertian surface of uniform
 chromaticity (grey, or any colour folded into the mixing) reads
 
@@ -11,7 +11,8 @@ with ``M_ck`` the response of channel ``c`` to lamp ``k`` (the crosstalk matrix:
 pure red, green and blue lamps seen through non-overlapping filters) and ``S`` the 3 x 3 light
 directions. The normal is ``b / |b|`` with ``b = A^-1 I``, one 3 x 3 inverse for the whole
 image. ``A`` is known from ``M`` and ``S``, or calibrated in one shot from an object of known
-shape and the same material under the same lamps (a sphere: :func:`calibrate_colour_mixing`),
+shape and the same material under the same lamps (a sphere: :func:`calibrate_colour_mixing`, as
+Brostow et al. do [2]_),
 which needs neither the lamps' directions nor their spectra. Pixels where a lamp is predicted
 in attached shadow (``s_k . n <= 0`` for the recovered normal, when ``S`` is known) or with a
 non-positive predicted reading are flagged.

@@ -1,7 +1,7 @@
 """Surface curvature as the Hessian of z(x, y), from displacement pairs (Woodham eqs. 8-10).
 
 The Hessian ``H = [[z_xx, z_xy], [z_yx, z_yy]]`` (eq. 8) is the curvature representation of
-Woodham (1981): it maps a small image displacement ``[dx, dy]`` to the change of gradient
+Woodham (1981) [1]_: it maps a small image displacement ``[dx, dy]`` to the change of gradient
 ``[dp, dq] = H [dx, dy]`` (eq. 9). Conversely two linearly independent displacements and the
 gradient changes they produce determine it,
 
@@ -11,7 +11,8 @@ which is what :func:`hessian_from_displacements` computes (for any number of poi
 :func:`hessian_map` applies it to a gradient field (from photometric stereo, say) with the two
 displacements one pixel along x and along y (central differences); for a ``C^2`` surface ``H``
 is symmetric (``z_xy = z_yx``) and the map can be symmetrised. :func:`principal_curvatures`
-gives the principal curvatures and directions from ``H`` and the gradient (Woodham 1978: H and
+gives the principal curvatures and directions (the shape operator [2]_) from ``H`` and the
+gradient (Woodham 1978: H and
 (p, q) determine them).
 
 Frames: the viewer frame of ``docs/conventions.md`` (x right, y up; ``p = dz/dx``,

@@ -6,14 +6,15 @@ the surface is ``z = z(x, y)``, ``p = dz/dx``, ``q = dz/dy`` and the unit normal
 ``n = (-p, -q, 1) / sqrt(1 + p^2 + q^2)``, pointing towards the viewer ``v = (0, 0, 1)``.
 Light directions point from the surface towards the light.
 
-Woodham writes the normal as ``[p, q, -1]`` in a left-handed frame looking down -z; the formulas
-for ``(p, q)``, ``(f, g)`` (eqs. 5-7) and the reflectance maps (eqs. 11-13) are the same in both
-frames because they only use dot products of normals with light and view vectors, which carry the
-same sign convention. In our frame:
+Woodham [1]_ writes the normal as ``[p, q, -1]`` in a left-handed frame looking down -z; the
+formulas for ``(p, q)``, ``(f, g)`` (eqs. 5-7) and the reflectance maps (eqs. 11-13) are the same in
+both frames because they only use dot products of normals with light and view vectors, which carry
+the same sign convention. In our frame:
 
 - the gradient of a light ``s`` is ``(p_s, q_s) = (-s_x / s_z, -s_y / s_z)``: the surface whose
   normal points at the light has gradient ``(p_s, q_s)``;
-- stereographic coordinates are ``(f, g) = -2 (n_x, n_y) / (1 + n_z)``, so on the occluding
+- stereographic coordinates (Ikeuchi and Horn [2]_) are ``(f, g) = -2 (n_x, n_y) / (1 + n_z)``, so
+  on the occluding
   contour (``n_z = 0``) ``f^2 + g^2 = 4`` and ``(f, g) = -2 u`` where ``u`` is the outward normal
   of the silhouette in the image plane (viewer frame, y up).
 

@@ -2,10 +2,10 @@
 
 Without known lights the reading matrix ``M`` (K, P) of a Lambertian object is still of rank 3,
 ``M = S B`` (lights times ``rho n``), but the factorisation is defined up to any invertible
-3 x 3 map. Hayakawa's constraint that the lights have equal intensity (``|s_k| = 1``) fixes
+3 x 3 map. Hayakawa's [1]_ constraint that the lights have equal intensity (``|s_k| = 1``) fixes
 ``A A^T`` and leaves an unknown orthogonal map (a rotation or reflection of the viewer frame);
 without it the integrability constraint reduces the ambiguity to the generalised bas-relief (GBR)
-map of Belhumeur et al. 1999. :func:`align_normals` maps such normals onto a reference for
+map of Belhumeur et al. 1999 [2]_. :func:`align_normals` maps such normals onto a reference for
 evaluation.
 
 References

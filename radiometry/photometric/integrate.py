@@ -4,13 +4,13 @@ Three solvers share one least-squares view of the problem, ``min_z sum (D z - g)
 neighbouring pixel pairs, where ``g`` is the gradient averaged over the pair (trapezoid rule):
 
 ``"fft"``
-    Frankot-Chellappa: project the gradient field onto the integrable (Fourier) basis; periodic
+    Frankot-Chellappa [1]_: project the gradient field onto the integrable (Fourier) basis; periodic
     boundary on the whole rectangle. Fast, but periodic wrap-around biases non-periodic and
-    non-rectangular domains (13.4 depth units RMSE on Quéau's cropped vase).
+    non-rectangular domains (13.4 depth units RMSE on Quéau's [3]_ cropped vase).
 ``"dct"``
     Poisson with natural (Neumann) boundary on the whole rectangle, solved exactly with the
-    discrete cosine transform (Simchony, Chellappa, Shao 1990): it is the least-squares solution
-    of the forward-difference system above on the full rectangle (the Neumann Laplacian is
+    discrete cosine transform (Simchony, Chellappa, Shao 1990 [2]_): it is the least-squares
+    solution of the forward-difference system above on the full rectangle (the Neumann Laplacian is
     diagonalised by DCT-II).
 ``"lsq"``
     The same least-squares system restricted to pixel pairs **inside the mask**, i.e. a free
@@ -19,7 +19,7 @@ neighbouring pixel pairs, where ``g`` is the gradient averaged over the pair (tr
     gradients preconditioned with algebraic multigrid (:mod:`pyamg`, the sparse direct
     factorisation for small domains), to the direct solution's accuracy.
 ``"bini"``
-    Bilateral normal integration (Cao et al. 2022, :mod:`.bini2022`): one-sided differences
+    Bilateral normal integration (Cao et al. 2022 [4]_, :mod:`.bini2022`): one-sided differences
     with weights that switch off the equations across depth discontinuities; the smooth
     methods above blur a discontinuity into a slope. Orthographic and perspective.
 

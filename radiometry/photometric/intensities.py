@@ -2,9 +2,10 @@
 when intensities that were not given look unequal.
 
 With distant lights of unknown strengths ``e_k`` a Lambertian reading is ``I_kp = e_k s_k . b_p``,
-so the reading matrix is ``M = diag(e) S B``. For K >= 4 lights in general position the only
-ambiguity left is one global scale (it moves the albedo, not the normals): ``diag(e) S = diag(e')
-S A`` forces ``A`` to map each ``s_k`` onto a multiple of itself, i.e. ``A = c I``.
+so the reading matrix is ``M = diag(e) S B``. For K >= 4 lights (Cho et al. [3]_) in general
+position the only ambiguity left is one global scale (it moves the albedo, not the normals):
+``diag(e) S = diag(e') S A`` forces ``A`` to map each ``s_k`` onto a multiple of itself, i.e. ``A =
+c I``.
 
 Closed form for a given set of inlier readings: with ``u_k = 1 / e_k`` every inlier satisfies
 ``u_k M_kp - s_k . b_p = 0``, linear in ``(u, b)``. Eliminating each pixel's ``b_p`` (least squares
@@ -15,9 +16,10 @@ over its own inliers ``W_p``) leaves ``sum_p |(I - P_p) D_p u|^2`` with ``D_p = 
 
 a K x K matrix built with one matrix product; ``u`` is its eigenvector of the smallest
 eigenvalue. The inliers come from the chosen solver (the robust method's band), so the estimate
-alternates: solve the normals with the current strengths, recompute the strengths in closed form
-from the readings the solver kept, until they move by less than 0.1 % (3-10 rounds on the renders
-of the tests). Strengths are returned with a geometric mean of 1.
+alternates, as PSBox's [1]_ and Quéau et al.'s [2]_ refinements of the lighting do: solve the
+normals with the current strengths, recompute the strengths in closed form from the readings the
+solver kept, until they move by less than 0.1 % (3-10 rounds on the renders of the tests).
+Strengths are returned with a geometric mean of 1.
 
 References
 ----------

@@ -1,6 +1,6 @@
 """Reading photometric-stereo data sets as they are published: DiLiGenT, UW, plain image folders.
 
-A DiLiGenT object folder (Shi et al. 2016/2019) holds
+A DiLiGenT object folder (Shi et al. 2016/2019 [1]_) holds
 
 - ``filenames.txt``: one image file name per line, in light order;
 - ``light_directions.txt``: ``K x 3`` unit vectors, already in our viewer frame (x right, y up,

@@ -1,6 +1,7 @@
 """Light directions: calibration from a chrome (mirror) sphere, and light files.
 
-A mirror sphere shows each distant light as a small highlight. At the highlight the sphere's
+The procedure is PSBox's [1]_; the lights are Woodham's calibrated distant sources [2]_. A
+mirror sphere shows each distant light as a small highlight. At the highlight the sphere's
 normal ``n`` bisects the viewing direction ``v = (0, 0, 1)`` and the light, so the light is the
 **mirror reflection of the view direction about the normal**,
 

@@ -1,10 +1,10 @@
 """Woodham's table lookup: photometric stereo for any reflectance calibrated on a sphere.
 
-After an initial calibration step with an object of known shape and the same material under the
-same lights (a sphere shows every visible orientation), the normal of a pixel is found by looking
-up its vector of readings, scaled to unit length to remove the albedo, in the table of the
-sphere's reading vectors (Woodham 1984, section 4: "purely local and may be implemented by table
-lookup"). Inverted here by nearest-neighbour search (a k-d tree).
+After an initial calibration step (Woodham 1994 [2]_) with an object of known shape and the same
+material under the same lights (a sphere shows every visible orientation), the normal of a pixel is
+found by looking up its vector of readings, scaled to unit length to remove the albedo, in the table
+of the sphere's reading vectors (Woodham 1984 [1]_, section 4: "purely local and may be implemented
+by table lookup"). Inverted here by nearest-neighbour search (a k-d tree).
 
 References
 ----------

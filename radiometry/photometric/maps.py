@@ -1,11 +1,12 @@
 """Reflectance maps R(p, q) and R(f, g), iso-brightness plots, and the image irradiance equation.
 
 A reflectance map gives image brightness as a function of surface orientation for one material,
-one viewer and a fixed set of distant light sources (Horn 1977). Here it is built from any
-reflectance function of :mod:`camoptics.radiometry.reflectance` and any number of sources with intensities:
-``R(p, q) = sum_k E_k phi(n(p, q), s_k, v)``, in gradient space or in stereographic coordinates
-(which also cover the occluding contour ``f^2 + g^2 = 4``). Viewer frame and signs as in
-:mod:`camoptics.radiometry.photometric.gradient`.
+one viewer and a fixed set of distant light sources (Horn 1977 [2]_). Here it is built from any
+reflectance function (Woodham's reflectance maps [1]_ are special cases) of
+:mod:`camoptics.radiometry.reflectance` and any number of sources with intensities: ``R(p, q) =
+sum_k E_k phi(n(p, q), s_k, v)`` (several sources as Horn and Sjoberg [3]_), in gradient space or in
+stereographic coordinates (which also cover the occluding contour ``f^2 + g^2 = 4``). Viewer frame
+and signs as in :mod:`camoptics.radiometry.photometric.gradient`.
 
 References
 ----------

@@ -5,16 +5,17 @@ the viewer, one pixel = 1 unit, so ``p`` and ``q`` are dimensionless and an inte
 spacing recovers ``height`` up to a constant), with their true unit normals and a mask:
 
 - :func:`sphere_scene`: a hemisphere ``z = sqrt(R^2 - x^2 - y^2)``, analytic normals;
-- :func:`vase_scene`: the surface of revolution of Zhang et al. 1999,
+- :func:`vase_scene`: the surface of revolution of Zhang et al. 1999 [2]_,
   ``z = sqrt(f(y)^2 - x^2)``, ``f(y) = 0.15 - 0.1 y (6y + 1)^2 (y - 1)^2 (3y - 2)^2`` on
   ``x in [-0.5, 0.5], y in [0, 1]``, analytic normals;
 - :func:`heightmap_scene`: any height map (``.npy``, TIFF; NaN = outside), normals by central
   differences (:func:`camoptics.radiometry.photometric.gradient.height_to_normals`).
 
-:func:`render` lights a scene with distant sources of given directions and intensities through
-any reflectance function of :mod:`camoptics.radiometry.reflectance`; attached shadows (``cos i <= 0``) are
-part of every reflectance function, cast shadows are ray-marched through the height map on
-request. :func:`write_diligent` writes the DiLiGenT folder layout photometric stereo reads.
+:func:`render` lights a scene (the image irradiance equation of Woodham [1]_) with distant sources
+of given directions and intensities through any reflectance function of
+:mod:`camoptics.radiometry.reflectance`; attached shadows (``cos i <= 0``) are part of every
+reflectance function, cast shadows are ray-marched through the height map on request.
+:func:`write_diligent` writes the DiLiGenT folder layout [3]_ photometric stereo reads.
 
 References
 ----------

@@ -9,9 +9,9 @@ The estimator uses that in two stages, every pixel at once:
 1. **Shadow-aware band** (per pixel). From the current normal, readings predicted in attached
    shadow (``s . n <= 0``) and readings darker than ``1 - darken`` times their prediction (cast
    shadows) are excluded; of the rest, the darkest ``band_low`` and brightest ``band_high``
-   fractions by value are trimmed, keeping at least ``min_band`` readings (the trimming shrinks,
-   in the same ratio, where fewer are lit). Least squares on the band gives the next normal;
-   started from 30 % / 30 % rank trimming, repeated until the band stops changing.
+   fractions by value are trimmed (a trimmed estimator [4]_), keeping at least ``min_band`` readings
+   (the trimming shrinks, in the same ratio, where fewer are lit). Least squares on the band gives
+   the next normal; started from 30 % / 30 % rank trimming, repeated until the band stops changing.
 2. **Lambertian re-admission** (global). The trimmed readings are *held out*: predicted from the
    band's normals, they show where the material follows Lambert's law. They are binned by
    incidence angle and by the angle between the normal and the half vector of light and view
@@ -40,10 +40,10 @@ RPS bunny (50 lights, broad lobes)   18.47   2.91     21.50   4.13   **2.52**
 10-light sphere render               12.2    2.9      7.7     1.14   **0.65**
 ===================================  ======  =======  ======  =====  ============
 
-(published non-learning methods on DiLiGenT ball: Wu et al. 2010 2.06, Ikehata et al. 2012
-2.54, Ikehata and Aizawa 2014 3.34, Shi et al. 2014 1.74.) Known weakness: a rough material with
-broad lobes under only 10 lights (``sigma`` 0.25 rad Torrance-Sparrow): 2.08 deg against 1.90 for
-``irls``, the band keeping lobe-lifted readings.
+(published non-learning methods on DiLiGenT ball: Wu et al. 2010 [1]_ 2.06, Ikehata et al. 2012 [2]_
+2.54, Ikehata and Aizawa 2014 3.34, Shi et al. 2014 [3]_ 1.74.) Known weakness: a rough material
+with broad lobes under only 10 lights (``sigma`` 0.25 rad Torrance-Sparrow): 2.08 deg against 1.90
+for ``irls``, the band keeping lobe-lifted readings.
 
 References
 ----------

@@ -6,16 +6,16 @@ Every function here takes unit light directions ``S`` (K, 3) and a reading matri
 (K, 9) outer products ``s_k s_k^T``, solved in closed form (no Python loop over pixels).
 
 ``"ls"`` (:func:`solve_ls`)
-    least squares with one pseudo-inverse ``S^+`` (Woodham 1980).
+    least squares with one pseudo-inverse ``S^+`` (Woodham 1980 [1]_).
 ``"shadow"`` (:func:`solve_shadow`)
     weighted least squares keeping readings above a shadow threshold and below a saturation level.
 ``"trimmed"`` (:func:`solve_trimmed`)
     rank trimming: per pixel the darkest and brightest fractions of the readings are dropped
     (30 % / 30 %), then least squares on the rest.
 ``"irls"`` (:func:`solve_irls`)
-    iteratively reweighted least squares, an M-estimator (Huber 1981) with a Tukey biweight,
-    Cauchy or L1 loss (``loss=``; L1 is the sparse-error regression of Ikehata et al. 2012 solved
-    by IRLS), the attached shadow (``n . s <= 0``) excluded, started from the rank-trimmed
+    iteratively reweighted least squares, an M-estimator (Huber 1981 [2]_) with a Tukey biweight,
+    Cauchy or L1 loss (``loss=``; L1 is the sparse-error regression of Ikehata et al. 2012 [3]_
+    solved by IRLS), the attached shadow (``n . s <= 0``) excluded, started from the rank-trimmed
     solution. It assumes the outliers are a minority of each pixel's readings.
 
 The default robust method is in :mod:`.robust`.

@@ -1,7 +1,8 @@
 """Photometric stereo: normals and albedo from K >= 3 images under known (or unknown) lights.
 
-Model (Woodham 1980; Woodham 1984 section 4, eqs. 23-24): a Lambertian pixel seen under a distant
-light ``s_k`` (unit, viewer frame, from the surface towards the light) of intensity ``e_k`` reads
+Model (Woodham 1980 [1]_; Woodham 1984 [2]_ section 4, eqs. 23-24): a Lambertian pixel seen under a
+distant light ``s_k`` (unit, viewer frame, from the surface towards the light) of intensity ``e_k``
+reads
 
     I_k = e_k * rho * max(0, n . s_k)
 
@@ -32,7 +33,8 @@ issued when the images suggest lamps differing by more than 25 %. Two lights
 (:mod:`.two_light`) and one RGB image under three coloured lights (:mod:`.colour_multiplexed`)
 have their own functions.
 
-Pixels with fewer than 3 usable readings are flagged (:data:`FLAG_FEW_READINGS`) and keep the
+The DiLiGenT figures are on the benchmark of Shi et al. [3]_. Pixels with fewer than 3 usable
+readings are flagged (:data:`FLAG_FEW_READINGS`) and keep the
 plain least-squares normal; nothing is ever NaN.
 
 References

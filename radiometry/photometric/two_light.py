@@ -1,7 +1,7 @@
 """Photometric stereo from two images (K = 2), with integrability choosing between the two
 solutions.
 
-Woodham's eqs. 23-24: two readings give two equations ``R_a(p, q) = alpha``, ``R_b(p, q) =
+Woodham's [1]_ eqs. 23-24: two readings give two equations ``R_a(p, q) = alpha``, ``R_b(p, q) =
 beta``; for a Lambertian surface of known albedo ``rho`` they are ``n . s_1 = I_1 / rho`` and
 ``n . s_2 = I_2 / rho``. Writing ``n = a s_1 + b s_2 + c u`` with ``u = s_1 x s_2 / |s_1 x s_2|``,
 
@@ -14,8 +14,8 @@ viewer (``n_z > 0``) the solution is unique. Elsewhere the image splits into reg
 the curve ``c = 0`` (normals in the plane of the lights, where both solutions meet); inside a
 region the true solution keeps the sign of ``c``, and of the two sign choices the one whose
 gradient field ``(p, q)`` is integrable (zero curl, ``p_y = q_x``: it is the gradient of a
-surface) is taken. A region where both choices are about equally integrable (a plane, whose
-mirror image is a plane too) is reported as ambiguous.
+surface, the constraint of Frankot and Chellappa [2]_) is taken. A region where both choices are
+about equally integrable (a plane, whose mirror image is a plane too) is reported as ambiguous.
 
 Albedo: given, or estimated as the largest ``rho_min = sqrt([I_1, I_2] G^-1 [I_1, I_2]^T)``
 (the least albedo that gives a real solution), which a smooth object attains where its normal

@@ -20,11 +20,11 @@ smoothness term (eq. 3). Differences from OpenCV's ``CalibrateDebevec``:
   parametrised as ``lambda^2 = kappa * sum(w_ij^2) / sum(w_k^2) * (L/256)^4`` (a ratio
   ``kappa`` between the total smoothness and data weights, the ``L^4`` factor making it
   independent of the number of levels), and ``kappa`` is the value whose curve, fitted on one
-  half of the sample pixels, best explains the other half (two-fold, both ways, on a log grid
-  refined by a parabola). The held-out error needs no extra solve: after eliminating the
-  held-out pixels' own ``ln E_i`` it is the quadratic form ``g^T H_B g - 2 c_B^T g + K_B`` of
-  their reduced normal equations. ``smoothness="auto"`` keeps the fixed ratio
-  ``DEFAULT_KAPPA``; ``"lcurve"`` the corner of the L-curve (Hansen 1992); a number is
+  half of the sample pixels, best explains the other half (cross-validation [3]_: two-fold, both
+  ways, on a log grid refined by a parabola). The held-out error needs no extra solve: after
+  eliminating the held-out pixels' own ``ln E_i`` it is the quadratic form ``g^T H_B g - 2 c_B^T g +
+  K_B`` of their reduced normal equations. ``smoothness="auto"`` keeps the fixed ratio
+  ``DEFAULT_KAPPA``; ``"lcurve"`` the corner of the L-curve (Hansen 1992 [2]_); a number is
   Debevec's lambda itself.
 * **Monotonicity as a constraint in the solve** (``monotone=True``): when the unconstrained
   curve has a decreasing step, ``g`` is re-solved in its increments ``d_k = g(k+1) - g(k)``

@@ -19,7 +19,8 @@ weights. The order ``N`` is the one with the lowest held-out error (half the pix
 monotone fits. With ``refine_ratios=True`` the exposure ratios are refined from the given
 (approximate) ones by alternating with their closed-form log-domain update (the weighted mean
 of ``ln f(M_q) - ln f(M_{q+1})``, shared by the colour channels because the exposure is), with
-the total span of the bracket kept at its given value (see ``_fit()``).
+the total span of the bracket kept at its given value (see ``_fit()``). It is off by default: with
+exact times it only adds freedom along the exponential ambiguity of Grossberg and Nayar [2]_.
 
 References
 ----------

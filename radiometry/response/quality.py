@@ -2,11 +2,12 @@
 
 A curve *explains* a bracket when the codes it predicts for the sample pixels (from their
 merged exposure) differ from the observed codes by about the noise of the images. The noise
-is measured on the images themselves, independently of any curve: Immerkaer's operator
+is measured on the images themselves, independently of any curve: Immerkaer's [1]_ operator
 ``M = [[1,-2,1],[-2,4,-2],[1,-2,1]]`` annihilates locally planar image content and passes
 white noise with gain ``sum(M^2) = 36``, so ``1.4826 median|M * I| / 6`` is a robust estimate
 of the noise standard deviation in codes at the low-contrast pixels the methods sample.
-The re-projection residuals get the same robust statistic; their ratio to the noise (with the
+The merged exposure of a pixel is Debevec and Malik's [2]_. The re-projection residuals get the
+same robust statistic; their ratio to the noise (with the
 ``sqrt(1 - 1/n)`` a pixel's own merged estimate takes away) is ``reprojection_noise_ratio``.
 When it exceeds :data:`EXPLAIN_RATIO` in a channel the report says that the curve does not
 explain the data (wrong exposure times, motion, misregistration, or a curve that failed).

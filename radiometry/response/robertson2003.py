@@ -23,7 +23,7 @@ typical value by that much) are smoothed by the penalised least-squares fit
 with ``a_m`` the level's squared hat weights summed over its observations and ``lambda`` the
 same data-scaled ratio ``kappa`` as :mod:`~camoptics.radiometry.response.debevec1997` (a pentadiagonal
 solve), then kept monotone (weighted isotonic regression). The iteration is then a fixed map;
-Anderson acceleration (depth 12) reaches ``tol`` in 9-13 iterations on the rendered brackets of
+Anderson acceleration [2]_ (depth 12) reaches ``tol`` in 9-13 iterations on the rendered brackets of
 the tests and 7-24 on memorial, taipei and frobisher (the plain iteration: 45-300). The
 converged curve gets the errors-in-variables correction of
 :func:`~camoptics.radiometry.response.quality.errors_in_variables_correction`. Levels that no pixel

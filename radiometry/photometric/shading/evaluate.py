@@ -1,6 +1,6 @@
 """Errors of a shape-from-shading result against ground truth, as Zhang et al. 1999 report them.
 
-Zhang, Tsai, Cryer and Shah compare SfS algorithms by the **mean and standard deviation of the
+Zhang, Tsai, Cryer and Shah [1]_ compare SfS algorithms by the **mean and standard deviation of the
 depth error** and the **mean error of the surface gradient (p, q)**. Here:
 
 - depth: the recovered normals are integrated (the masked least-squares solver of

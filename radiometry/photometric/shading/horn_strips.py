@@ -1,7 +1,7 @@
 """Horn's characteristic-strip expansion for shape from shading (1975), from a singular point.
 
 Differentiating the image irradiance equation ``I(x, y) = R(p, q)`` gives ``[I_x, I_y]^T =
-H [R_p, R_q]^T`` with ``H`` the Hessian of the surface (Woodham eq. 15), so a step along the
+H [R_p, R_q]^T`` with ``H`` the Hessian of the surface (Woodham [2]_ eq. 15), so a step along the
 image direction ``[dx, dy] = [R_p, R_q] ds`` changes the gradient by ``[dp, dq] = [I_x, I_y] ds``
 (eq. 16), and the height by ``dz = p dx + q dy``. These five ODEs in ``(x, y, z, p, q)`` trace a
 *characteristic strip*. Here ``s`` is re-parameterised by image arc length (the right-hand side
@@ -10,7 +10,7 @@ one array operation per step for all strips (no loop over strips or pixels).
 
 Initial conditions: at a **singular point** (the brightest pixel, where ``R`` is at its maximum,
 at the gradient ``(p*, q*)`` facing the light for a Lambertian surface) ``R_p = R_q = 0`` and the
-strips cannot start. As in Horn 1975 they start on a small circle around it from the local
+strips cannot start. As in Horn 1975 [1]_ they start on a small circle around it from the local
 quadratic approximation ``z = p*.d + d^T H d / 2``: the image Hessian (a quadratic fitted to
 ``I`` near the point) equals ``H B H`` with ``B`` the Hessian of ``R`` at its maximum, solved for
 the symmetric ``H`` of a convex surface (``H = -B'^-1/2 (B'^1/2 A' B'^1/2)^1/2 B'^-1/2`` with

@@ -1,6 +1,6 @@
 """Ikeuchi and Horn's iterative shape from shading in stereographic coordinates (1981).
 
-Unknowns are the stereographic coordinates ``(f, g)`` of every object pixel (Woodham eq. 7;
+Unknowns are the stereographic coordinates ``(f, g)`` of every object pixel (Woodham [2]_ eq. 7;
 viewer frame, ``(f, g) = -2 (n_x, n_y) / (1 + n_z)``). The discrete functional is Woodham's
 eqs. 20-22,
 
@@ -10,7 +10,7 @@ eqs. 20-22,
 
 Setting ``de/df_ij = 0``: every ``f_ij`` occurs in four of the differences, so
 ``de/df_ij = 2 (f_ij - fbar_ij) - 2 lambda (I_ij - R) R_f`` with ``fbar`` the mean of the four
-neighbours, giving the update (Ikeuchi and Horn 1981, eq. 28 in their numbering)
+neighbours, giving the update (Ikeuchi and Horn 1981 [1]_, eq. 28 in their numbering)
 
     f^(n+1) = fbar^(n) + lambda (I - R(fbar^(n), gbar^(n))) R_f(fbar^(n), gbar^(n)),
 
@@ -27,7 +27,7 @@ image border use a replicated (natural) boundary.
 
 Convergence of that iteration is slow (information diffuses in from the boundary, about
 ``size^2`` iterations), so the problem is solved coarse to fine on an image pyramid, each level
-starting from the upsampled coarser solution (a standard multiresolution acceleration, not part
+starting from the upsampled coarser solution (a standard multiresolution acceleration [3]_, not part
 of the 1981 paper; ``levels=1`` gives the plain method). The coarse levels are relaxed by the
 1981 iteration; the finest level is then minimised directly by Gauss-Newton steps with a sparse
 direct solve (``_gauss_newton()``), which reaches the fixed point in tens of steps instead of
