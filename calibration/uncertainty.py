@@ -1,13 +1,15 @@
 """Calibration uncertainty: parameter covariance and projection uncertainty, mrcal-style.
 
 A low RMS says nothing about the image corners. This module propagates the noise of the observed
-corners through the calibration solve to the *projection* of a fixed point, as mrcal does:
+corners through the calibration solve to the *projection* of a fixed point, as mrcal does [1]_:
 
 1. The Jacobian ``J = d residuals / d b`` of the reprojection residuals over the full state
    ``b = (intrinsics, rvec_0, tvec_0, ..., rvec_{M-1}, tvec_{M-1})`` (OpenCV's Rodrigues vectors
-   ``T_cam_board`` for every view), evaluated at the solution.
+   ``T_cam_board`` for every view), evaluated at the solution (OpenCV's ``projectPoints`` gives it
+   [3]_).
 2. The observation noise ``sigma`` (pixels, per coordinate) estimated from the inlier residuals.
-3. ``Var(b) = sigma^2 (J^T J)^-1``: the covariance of the whole state. The intrinsics' covariance
+3. ``Var(b) = sigma^2 (J^T J)^-1``: the covariance of the whole state [2]_ (with a prior, the
+   posterior covariance [4]_). The intrinsics' covariance
    is the intrinsics block *of that inverse* (marginalised over the poses), not the inverse of the
    intrinsics block of ``J^T J`` (which would condition on known poses and be far too small).
 4. The projection of a point fixed to the camera housing. Board frames are the only physically
@@ -114,7 +116,7 @@ def project_with_jacobians(
     Notes
     -----
     ``cv2.projectPoints`` returns the Jacobian columns (rvec 3, tvec 3, fx, fy, cx, cy, dist);
-    ``cv2.fisheye.projectPoints`` returns (f 2, c 2, k 4, rvec 3, tvec 3, alpha 1) [3]_.
+    ``cv2.fisheye.projectPoints`` returns (f 2, c 2, k 4, rvec 3, tvec 3, alpha 1) [3].
     """
     P = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     r = np.asarray(rvec, dtype=np.float64).reshape(3)
@@ -122,7 +124,7 @@ def project_with_jacobians(
     n = P.shape[0]
     if model.is_splined:
         q, d_int, dq_dp = splined_pixel_jacobians(model, P @ cv2.Rodrigues(r)[0].T + t)
-        d_r = np.einsum("nij,njk->nik", dq_dp, _rotate_jacobian(r, P))
+        d_r = np.einsum("nij,njk->nik", dq_dp, rotate_jacobian(r, P))
         return q, d_int, d_r, dq_dp
     if model.is_fisheye:
         q, J = cv2.fisheye.projectPoints(
@@ -174,7 +176,7 @@ def splined_pixel_jacobians(
     return q, d_int, dq_dp
 
 
-def _rotate_jacobian(rvec: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+def rotate_jacobian(rvec: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
     """``d (R(rvec) x) / d rvec``, shape (N, 3, 3), from ``cv2.Rodrigues``' 3x9 Jacobian."""
     _, jac = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))
     dR = jac.reshape(3, 3, 3)  # [k, a, b] = dR_ab / d r_k
@@ -458,7 +460,7 @@ def parameter_covariance(
     prior : camoptics.calibration.solver.Prior, optional
         The regularisation of the solve (a Gaussian prior ``L theta - b ~ N(0, I)`` on the
         intrinsics). The covariance is then the posterior one, ``(J^T J / sigma^2 + L^T L)^-1``
-        [4]_: it holds the spread of the estimate *and* the mean square of the bias the prior
+        [4]: it holds the spread of the estimate *and* the mean square of the bias the prior
         introduces (for lenses drawn from the prior), so a strong prior does not make the
         uncertainty dishonestly small. The noise estimate's degrees of freedom are ``2 n`` minus
         the effective number of parameters ``tr((J^T J + sigma^2 L^T L)^-1 J^T J)``.
@@ -477,7 +479,7 @@ def parameter_covariance(
     -----
     For residuals ``x(b, q_obs)`` with i.i.d. noise of variance ``sigma^2`` on each coordinate
     and ``dx/dq_obs = -I``, the linearised optimum moves by ``db = -(J^T J)^-1 J^T dq``, so
-    ``Var(b) = sigma^2 (J^T J)^-1`` (mrcal, uncertainty.html, [1]_; Hartley-Zisserman 5.2.4).
+    ``Var(b) = sigma^2 (J^T J)^-1`` (mrcal, uncertainty.html, [1]; Hartley-Zisserman 5.2.4).
     The inverse is taken of the *whole* normal matrix with columns scaled to unit norm (for
     conditioning); the intrinsics' block of it is their marginal covariance.
     """
@@ -598,7 +600,7 @@ def _dq_db(
         # point in board frame i, through the *solved* pose: x_i = R_i^T (p - t_i) (at infinity a
         # direction, rotation only); p_cam(b) = mean_i (R_i(b) x_i + t_i(b))
         x = p @ Ri if at_inf else (p - cov.tvecs[i]) @ Ri
-        dp_dr = _rotate_jacobian(cov.rvecs[i], x) / m
+        dp_dr = rotate_jacobian(cov.rvecs[i], x) / m
         A[:, :, p_int + 6 * i : p_int + 6 * i + 3] = np.einsum("nij,njk->nik", dq_dp, dp_dr)
         if not at_inf:
             A[:, :, p_int + 6 * i + 3 : p_int + 6 * i + 6] = dq_dp / m

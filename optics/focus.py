@@ -2,14 +2,17 @@
 
 Thin-lens model, all lengths in metres. ``f`` focal length, ``N`` f-number, aperture
 ``D = f / N``, ``s`` (the lecture's ``o``) the focus distance, ``c`` the acceptable circle of
-confusion. The exact forms follow the lecture and DOFMaster (Greenleaf 1950); the ``s >> f``
-approximations are available with ``approximate=True``.
+confusion. The exact forms follow the lecture [1]_ and DOFMaster (Greenleaf 1950 [2]_); the ``s >>
+f`` approximations are available with ``approximate=True``. The hyperfocal distance is
+Kingslake's [3]_.
 
 References
 ----------
-.. [1] EC-364 lecture notes (``seeds/``): blur circle ``b = D f (o - o') / (o' (o - f))``,
-   depth of field ``o2 - o1 = 2 o f^2 c N (o - f) / (f^4 - c^2 N^2 (o - f)^2)``, hyperfocal
-   distance ``h = f^2 / (N c) + f``.
+.. [1] K. M. Captain, lecture notes "Cameras, lenses, radiometry and reflectance", EC-364 Computer
+   Vision, SVNIT Surat, slides 42-56 ("Lens Defocus", "Blur Circle", "Depth of Field", "Hyperfocal
+   Distance"): blur circle ``b = D f (o - o') / (o' (o - f))``, depth of field
+   ``o2 - o1 = 2 o f^2 c N (o - f) / (f^4 - c^2 N^2 (o - f)^2)``, hyperfocal distance
+   ``h = f^2 / (N c) + f``.
 .. [2] A. E. Greenleaf, *Photographic Optics*, Macmillan, 1950, pp. 25-27 (as quoted by
    DOFMaster, http://www.dofmaster.com/equations.html).
 .. [3] R. Kingslake, *Optics in Photography*, SPIE Press, 1992 (hyperfocal distance).
@@ -43,7 +46,7 @@ def blur_circle(
     focus_distance: ArrayLike,
     object_distance: ArrayLike,
 ) -> Float:
-    """Signed blur-circle diameter ``b = D f (o - o') / (o' (o - f))`` [1]_.
+    """Signed blur-circle diameter ``b = D f (o - o') / (o' (o - f))`` [1].
 
     Parameters
     ----------
@@ -64,7 +67,7 @@ def blur_circle(
 
     Examples
     --------
-    >>> round(blur_circle(0.05, 8, 3.0, float('inf')) * 1e3, 5)  # ecosystem R21: |b| = 0.10593 mm
+    >>> round(blur_circle(0.05, 8, 3.0, float('inf')) * 1e3, 5)  # |b| = D f / (o - f) = 0.10593 mm
     -0.10593
     """
     f = positive(focal_length, "focal length")
@@ -102,7 +105,7 @@ def blur_px(blur_diameter: ArrayLike, pixel_pitch: ArrayLike) -> Float:
 def hyperfocal_distance(
     focal_length: ArrayLike, f_number: ArrayLike, coc: ArrayLike, *, approximate: bool = False
 ) -> Float:
-    """Hyperfocal distance ``H = f^2 / (N c) + f`` (``f^2 / (N c)`` when ``approximate``) [1]_ [3]_.
+    """Hyperfocal distance ``H = f^2 / (N c) + f`` (``f^2 / (N c)`` when ``approximate``) [1] [3].
 
     Focused at ``H``, everything from ``H / 2`` to infinity is sharp.
 
@@ -119,7 +122,7 @@ def hyperfocal_distance(
 
     Examples
     --------
-    >>> round(hyperfocal_distance(0.05, 8, 0.03e-3) * 1e3, 2)  # ecosystem R1: 10467 mm
+    >>> round(hyperfocal_distance(0.05, 8, 0.03e-3) * 1e3, 2)  # 10467 mm (Wikipedia, "Hyperfocal distance")
     10466.67
     """
     f = positive(focal_length, "focal length")
@@ -157,7 +160,7 @@ def depth_of_field(
     *,
     approximate: bool = False,
 ) -> DepthOfField:
-    """Depth of field of a thin lens focused at ``s`` [1]_ [2]_.
+    """Depth of field of a thin lens focused at ``s`` [1] [2].
 
     Exact: ``near = s (H - f) / (H + s - 2 f)``, ``far = s (H - f) / (H - s)`` (infinite for
     ``s >= H``), with ``H = f^2/(N c) + f``; these equal the lecture's ``o1``, ``o2`` where the
@@ -183,7 +186,7 @@ def depth_of_field(
 
     Examples
     --------
-    >>> d = depth_of_field(0.05, 8, 3.0, 0.03e-3)  # ecosystem R13
+    >>> d = depth_of_field(0.05, 8, 3.0, 0.03e-3)  # 50 mm f/8 focused at 3 m
     >>> round(d.near, 4), round(d.far, 4), round(d.total, 4)
     (2.3379, 4.1853, 1.8474)
     """
@@ -238,7 +241,7 @@ def focus_for_range(
 
     Examples
     --------
-    >>> fs = focus_for_range(2.3379, 4.1853, 0.05, 0.03e-3)  # inverts the R13 example
+    >>> fs = focus_for_range(2.3379, 4.1853, 0.05, 0.03e-3)  # inverts the depth_of_field example
     >>> round(fs.focus_distance, 3), round(fs.f_number, 2)
     (3.0, 8.0)
     """

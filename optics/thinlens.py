@@ -2,13 +2,16 @@
 
 All lengths in metres, angles in radians. Distances are measured from the lens: the object
 distance ``o`` in front of it, the image distance ``i`` behind it, both positive for a real object
-and a real image. An object at infinity is ``math.inf``.
+and a real image. An object at infinity is ``math.inf``. The lens law, magnification, two-lens
+systems and f-number follow the lecture [1]_ and Szeliski [2]_; the angle of view and its
+close-focus correction Kingslake [3]_.
 
 References
 ----------
-.. [1] EC-364 lecture notes (``seeds/``): Gaussian (thin) lens law ``1/i + 1/o = 1/f``,
-   magnification ``m = i / o``, two-lens systems ``m = (i2/o2)(i1/o1)`` and zooming,
-   f-number ``N = f / D``.
+.. [1] K. M. Captain, lecture notes "Cameras, lenses, radiometry and reflectance", EC-364 Computer
+   Vision, SVNIT Surat, slides 33-41 ("Gaussian Lens (Thin Lens) Law", "Two Lens System",
+   "f-number of lens"): ``1/i + 1/o = 1/f``, magnification ``m = i / o``, two-lens systems
+   ``m = (i2/o2)(i1/o1)`` and zooming, f-number ``N = f / D``.
 .. [2] R. Szeliski, *Computer Vision: Algorithms and Applications*, 2nd ed., section 2.2.3.
 .. [3] R. Kingslake, *Optics in Photography*, SPIE Press, 1992 (angle of view, bellows
    correction).
@@ -48,7 +51,7 @@ Float = float | NDArray[np.float64]
 
 
 def image_distance(focal_length: ArrayLike, object_distance: ArrayLike) -> Float:
-    """Image distance ``i = f o / (o - f)`` from the Gaussian lens law [1]_.
+    """Image distance ``i = f o / (o - f)`` from the Gaussian lens law [1].
 
     Parameters
     ----------
@@ -64,7 +67,7 @@ def image_distance(focal_length: ArrayLike, object_distance: ArrayLike) -> Float
 
     Examples
     --------
-    >>> round(image_distance(0.05, 3.0) * 1e3, 3)  # ecosystem R23: 50.847 mm
+    >>> round(image_distance(0.05, 3.0) * 1e3, 3)  # 1 / (1/f - 1/o) = 50.847 mm
     50.847
     """
     f = positive(focal_length, "focal length")
@@ -86,7 +89,7 @@ def object_distance(focal_length: ArrayLike, image_distance: ArrayLike) -> Float
 
 
 def focal_length_from_distances(object_distance: ArrayLike, image_distance: ArrayLike) -> Float:
-    """Focal length ``f = o i / (o + i)`` of a lens that images ``o`` at ``i`` [1]_."""
+    """Focal length ``f = o i / (o + i)`` of a lens that images ``o`` at ``i`` [1]."""
     o = positive(object_distance, "object distance", allow_inf=True)
     i = positive(image_distance, "image distance")
     with np.errstate(invalid="ignore"):
@@ -95,13 +98,13 @@ def focal_length_from_distances(object_distance: ArrayLike, image_distance: Arra
 
 
 def magnification(focal_length: ArrayLike, object_distance: ArrayLike) -> Float:
-    """Lateral magnification ``m = i / o = f / (o - f)`` (image size / object size) [1]_.
+    """Lateral magnification ``m = i / o = f / (o - f)`` (image size / object size) [1].
 
     The image is inverted; this is the size ratio, positive. ``m = 0`` for ``o = inf``.
 
     Examples
     --------
-    >>> round(magnification(0.05, 3.0), 6)  # ecosystem R23: 1:59
+    >>> round(magnification(0.05, 3.0), 6)  # about 1:59
     0.016949
     """
     f = positive(focal_length, "focal length")
@@ -127,7 +130,7 @@ class TwoLensSystem:
         ``i2``, behind lens 2: the final image position; negative for a virtual final image.
     magnification : float
         ``(i2 / o2)(i1 / o1)``, signed: positive for an upright final image, as the course's
-        product of the two lenses' magnifications [1]_.
+        product of the two lenses' magnifications [1].
     object_to_image_m : float
         Object to final image, ``o1 + d + i2``.
     """
@@ -149,7 +152,7 @@ def _signed_image(f: float, o: float) -> float:
 
 
 def two_lens_system(f1: float, f2: float, separation: float, object_distance: float) -> TwoLensSystem:
-    """Final image of two thin lenses ``separation`` apart: the zoom principle [1]_.
+    """Final image of two thin lenses ``separation`` apart: the zoom principle [1].
 
     Lens 1 images the object at ``i1``; that image is the object of lens 2 at ``o2 = d - i1``.
     The total magnification is the product ``(i2/o2)(i1/o1)``; moving the lenses changes it while
@@ -196,14 +199,14 @@ def two_lens_system(f1: float, f2: float, separation: float, object_distance: fl
 
 
 def aperture_diameter(focal_length: ArrayLike, f_number: ArrayLike) -> Float:
-    """Entrance-pupil diameter ``D = f / N`` in metres [1]_."""
+    """Entrance-pupil diameter ``D = f / N`` in metres [1]."""
     f = positive(focal_length, "focal length")
     n = positive(f_number, "f-number", unit="")
     return scalar_or_array(f / n)
 
 
 def f_number(focal_length: ArrayLike, aperture_diameter: ArrayLike) -> Float:
-    """f-number ``N = f / D`` [1]_."""
+    """f-number ``N = f / D`` [1]."""
     f = positive(focal_length, "focal length")
     d = positive(aperture_diameter, "aperture diameter")
     return scalar_or_array(f / d)
@@ -225,7 +228,7 @@ def angle_of_view(
     sensor_height: ArrayLike,
     focus_distance: ArrayLike = math.inf,
 ) -> AngleOfView:
-    """Angle of view ``2 arctan(d / (2 i))`` of a rectilinear lens on a sensor [3]_.
+    """Angle of view ``2 arctan(d / (2 i))`` of a rectilinear lens on a sensor [3].
 
     ``i`` is the image distance: ``f`` when focused at infinity, ``f (1 + m)`` when focused
     closer (the close-focus or bellows correction).
@@ -246,7 +249,7 @@ def angle_of_view(
 
     Examples
     --------
-    >>> a = angle_of_view(0.05, 0.036, 0.024)  # ecosystem R16: 39.6, 27.0, 46.8 degrees
+    >>> a = angle_of_view(0.05, 0.036, 0.024)  # 39.6, 27.0, 46.8 degrees in published tables
     >>> [round(float(np.degrees(v)), 1) for v in (a.horizontal, a.vertical, a.diagonal)]
     [39.6, 27.0, 46.8]
     """
@@ -268,7 +271,7 @@ def crop_factor(sensor_width: ArrayLike, sensor_height: ArrayLike) -> Float:
 
     Examples
     --------
-    >>> round(crop_factor(0.0236, 0.0157), 3)  # Nikon DX, ecosystem R17
+    >>> round(crop_factor(0.0236, 0.0157), 3)  # Nikon DX, 23.6 x 15.7 mm
     1.526
     """
     w = positive(sensor_width, "sensor width")
@@ -287,7 +290,7 @@ def focal_length_px(focal_length: ArrayLike, pixel_pitch: ArrayLike) -> Float:
 
     Examples
     --------
-    >>> round(focal_length_px(0.05, 0.036 / 6000), 2)  # ecosystem R24
+    >>> round(focal_length_px(0.05, 0.036 / 6000), 2)  # f W_px / W = 8333.33 px (mrcal's how-to-calibrate)
     8333.33
     """
     f = positive(focal_length, "focal length")

@@ -1,23 +1,23 @@
 """Merge an exposure bracket into scene radiance, and read/write HDR files.
 
-:func:`merge_hdr` linearises every exposure with a :class:`~camoptics.radiometry.response.ResponseCurve`
+:func:`merge_hdr` linearises every exposure with a :class:`~camoptics.radiometry.response.curve.ResponseCurve`
 (or takes linear raw/float data as it is), then forms the weighted estimate of the relative scene
 irradiance per pixel and channel. Three weightings:
 
 * ``"robertson"`` (default with a response): the maximum-likelihood estimate of Robertson,
-  Borman & Stevenson (2003, eq. 8), ``E = sum_j w_j t_j X_j / sum_j w_j t_j^2`` with ``X_j`` the
-  linearised value: longer exposures, which collect more light and so have a better
+  Borman & Stevenson (2003, eq. 8) [1]_, ``E = sum_j w_j t_j X_j / sum_j w_j t_j^2`` with ``X_j``
+  the linearised value: longer exposures, which collect more light and so have a better
   signal-to-noise ratio, weigh more (the ``t_j^2`` factor);
-* ``"debevec"``: Debevec & Malik (1997, eq. 6), the hat-weighted mean of ``ln X_j - ln t_j``;
-* ``"noise"`` (default for linear input): the noise-optimal weights of Granados et al. (2010)
-  and Hasinoff et al. (2010) for linear raw values, ``w_j = t_j^2 / var(X_j)`` with the sensor's
-  variance ``var(X) = a X + b`` (shot noise and read noise, in normalised units), estimated
+* ``"debevec"``: Debevec & Malik (1997, eq. 6) [2]_, the hat-weighted mean of ``ln X_j - ln t_j``;
+* ``"noise"`` (default for linear input): the noise-optimal weights of Granados et al. (2010) [3]_
+  and Hasinoff et al. (2010) [4]_ for linear raw values, ``w_j = t_j^2 / var(X_j)`` with the
+  sensor's variance ``var(X) = a X + b`` (shot noise and read noise, in normalised units), estimated
   from the bracket itself (:func:`estimate_linear_noise`): where read noise matters the short
   exposures weigh less than their ``t_j``, and in the shot-noise limit the estimate is the
   photon count ``sum X_j / sum t_j`` over the unclipped frames.
 
 Which samples count is decided as in the response calibration, by
-:func:`camoptics.radiometry.response._stack.observation_mask`: for coded input the black and saturation
+``camoptics.radiometry.response._stack.observation_mask()``: for coded input the black and saturation
 levels are found from the histogram spikes of the bracket itself (or given as codes), and a
 pixel is no observation at an exposure longer than one where it was already saturated; for
 linear input a sample at or above ``saturation`` x the white level is clipped (with the same
@@ -26,7 +26,7 @@ exposure (saturated: a lower bound) or the longest (black), and is counted in th
 the output is always finite.
 
 Alignment and ghosts: ``align=True`` registers the exposures to the middle one with OpenCV's
-median-threshold-bitmap alignment (Ward 2003, ``cv2.createAlignMTB``; integer translations).
+median-threshold-bitmap alignment (Ward 2003 [5]_, ``cv2.createAlignMTB``; integer translations).
 ``ghost_threshold_stops`` flags pixels whose well-exposed estimates disagree with the merged
 value by more than that many stops (moving content) and takes them from the one best-exposed
 frame instead.
@@ -68,14 +68,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from camoptics.radiometry.response._stack import (
+from camoptics.radiometry.response import (
     ClipLevels,
+    ResponseCurve,
     channel_names,
     check_times,
     detect_clip_levels,
     level_histograms,
 )
-from camoptics.radiometry.response.curve import ResponseCurve
 
 __all__ = [
     "HDRMerge",

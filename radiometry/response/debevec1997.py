@@ -6,11 +6,11 @@ smoothness term (eq. 3). Differences from OpenCV's ``CalibrateDebevec``:
 
 * **Only observations count.** Weights are the hat of eq. (4) over the valid code range
   (zero at the black and saturation levels found in the data,
-  :func:`camoptics.radiometry.response._stack.detect_clip_levels`), and a pixel is no observation at an
+  ``camoptics.radiometry.response._stack.detect_clip_levels()``), and a pixel is no observation at an
   exposure longer than one where it was already saturated
-  (:func:`camoptics.radiometry.response._stack.observation_mask`): a clipped pixel that reads 252
+  (``camoptics.radiometry.response._stack.observation_mask()``): a clipped pixel that reads 252
   because of noise added after the clip no longer pulls the top of the curve.
-* **Value-stratified sampling** (:func:`camoptics.radiometry.response._stack.sample_pixels`) that
+* **Value-stratified sampling** (``camoptics.radiometry.response._stack.sample_pixels()``) that
   guarantees ``N (P - 1) > levels``, instead of a fixed grid of ~70 pixels.
 * **Sparse normal equations, reduced exactly.** Its normal equations are block-diagonal in the
   ``ln E_i`` unknowns, which are eliminated exactly (Schur complement), leaving an ``L x L``
@@ -20,11 +20,11 @@ smoothness term (eq. 3). Differences from OpenCV's ``CalibrateDebevec``:
   parametrised as ``lambda^2 = kappa * sum(w_ij^2) / sum(w_k^2) * (L/256)^4`` (a ratio
   ``kappa`` between the total smoothness and data weights, the ``L^4`` factor making it
   independent of the number of levels), and ``kappa`` is the value whose curve, fitted on one
-  half of the sample pixels, best explains the other half (two-fold, both ways, on a log grid
-  refined by a parabola). The held-out error needs no extra solve: after eliminating the
-  held-out pixels' own ``ln E_i`` it is the quadratic form ``g^T H_B g - 2 c_B^T g + K_B`` of
-  their reduced normal equations. ``smoothness="auto"`` keeps the fixed ratio
-  ``DEFAULT_KAPPA``; ``"lcurve"`` the corner of the L-curve (Hansen 1992); a number is
+  half of the sample pixels, best explains the other half (cross-validation [3]_: two-fold, both
+  ways, on a log grid refined by a parabola). The held-out error needs no extra solve: after
+  eliminating the held-out pixels' own ``ln E_i`` it is the quadratic form ``g^T H_B g - 2 c_B^T g +
+  K_B`` of their reduced normal equations. ``smoothness="auto"`` keeps the fixed ratio
+  ``DEFAULT_KAPPA``; ``"lcurve"`` the corner of the L-curve (Hansen 1992 [2]_); a number is
   Debevec's lambda itself.
 * **Monotonicity as a constraint in the solve** (``monotone=True``): when the unconstrained
   curve has a decreasing step, ``g`` is re-solved in its increments ``d_k = g(k+1) - g(k)``
@@ -133,7 +133,7 @@ def reduced_normal_equations(
 
 
 def smoothness_matrix(L: int, w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``D2^T diag(w^2) D2``: weighted second differences at levels 1..L-2 (eq. 3 of [1]_).
+    """``D2^T diag(w^2) D2``: weighted second differences at levels 1..L-2 (eq. 3 of [1]).
 
     ``w`` is floored at a tenth of its maximum so that levels outside the valid code range are
     still smooth (they are then extrapolated from the fitted range, linearly in ``g``).
@@ -258,7 +258,7 @@ def solve_g(
     z : ndarray of int, shape (N, P)
         Code levels of N sample pixels in P exposures.
     obs : ndarray of bool, shape (N, P)
-        Which of them are observations (:func:`camoptics.radiometry.response._stack.observation_mask`).
+        Which of them are observations (``camoptics.radiometry.response._stack.observation_mask()``).
     times_s : ndarray, shape (P,)
         Exposure times in seconds.
     w : ndarray, shape (L,)
@@ -365,7 +365,7 @@ def calibrate_debevec1997(
         Fraction of highest-contrast pixels not sampled.
     noise_correction : bool
         Remove the first-order bias that noise in the observed codes puts on the fitted curve
-        (:func:`radiometry.response.quality.errors_in_variables_correction`; the noise is
+        (:func:`~camoptics.radiometry.response.quality.errors_in_variables_correction`; the noise is
         measured per code from the re-projection residuals, capped at twice the image noise).
         On the six rendered brackets of the tests it takes the worst channel's error from
         0.0046-0.0080 to 0.0035-0.0060 (the toes: -0.03 in ln at code 12 before).
