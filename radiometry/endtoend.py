@@ -4,14 +4,19 @@
 cos^4 x polynomial vignetting, a non-linear response, shot and read noise, 8-bit quantisation),
 everything a user captures to characterise a camera and then measure a surface:
 
-``boards/``       chessboard views for the intrinsics (:mod:`camoptics.calibration.synthetic`);
-``flats/``        flat-field frames for the vignetting (:func:`camoptics.radiometry.vignetting.render_flat_field`);
-``bracket/``      an exposure bracket for the response (:mod:`camoptics.radiometry.synthetic`);
+================  ==========================================================================
+``boards/``       chessboard views for the intrinsics (:mod:`camoptics.calibration.synthetic`)
+``flats/``        flat-field frames for the vignetting
+                  (:func:`camoptics.radiometry.vignetting.render_flat_field`)
+``bracket/``      an exposure bracket for the response (:mod:`camoptics.radiometry.synthetic`)
 ``photometric/``  a DiLiGenT-style folder: a Lambertian surface under distant lights
-                  (:mod:`camoptics.radiometry.photometric.render`), imaged through the same camera;
+                  (:mod:`camoptics.radiometry.photometric.render`), imaged through the same camera
 ``truth.json``    the true camera, vignetting, response, lights; ``truth_surface.npz`` holds
-                  the true normals and height on the undistorted pixel grid of the true camera.
+                  the true normals and height on the undistorted pixel grid of the true camera
+================  ==========================================================================
 
+The vignetting is the image irradiance's ``cos^4`` [3]_ times a polynomial, the response is
+recovered as Debevec and Malik do [2]_ and the surface by Woodham's photometric stereo [1]_.
 :func:`run_capture_set` then does what a user does with those files: calibrate the camera,
 fit the response, fit the vignetting, correct the photometric captures with the correction
 pipeline (:mod:`camoptics.radiometry.pipeline`: linearise, flat-field, undistort), run photometric stereo
@@ -30,7 +35,9 @@ References
 .. [1] R. J. Woodham, "Photometric method for determining shape from shading", eqs. 23-24.
 .. [2] P. E. Debevec and J. Malik, "Recovering high dynamic range radiance maps from
    photographs", SIGGRAPH 1997.
-.. [3] EC-364 lecture notes (``seeds/``): image irradiance ``E = L (pi/4)(d/f)^2 cos^4(alpha)``.
+.. [3] K. M. Captain, lecture notes "Cameras, lenses, radiometry and reflectance", EC-364 Computer
+   Vision, SVNIT Surat, slides 103-114 ("Scene Radiance and Image Irradiance"): image irradiance
+   ``E = L (pi/4)(d/f)^2 cos^4(alpha)``.
 """
 
 from __future__ import annotations

@@ -1,23 +1,23 @@
 """What a photo records about its camera, lens and exposure: EXIF of JPEG/TIFF files and of raws.
 
 JPEG and TIFF files are read with Pillow (``Image.getexif``, the EXIF IFD and IFD 0); raw files
-through the raw readers of :mod:`camoptics.radiometry.raw` (their TIFF tags with :func:`read_raw_tags`,
-their make, model, pixel count and LibRaw's values with :func:`read_raw_info`). Every value is
+through the raw readers of :mod:`camoptics.radiometry.raw` (their TIFF tags with :func:`~.read_raw_tags`,
+their make, model, pixel count and LibRaw's values with :func:`~.read_raw_info`). Every value is
 in SI with the unit in its name, and every field says where it came from (``sources``) or, when
 the file records it in a way known to be wrong, what is wrong with it (``problems``); a field
 with neither is missing.
 
 Known-bad values are reported, not used [1]_: a focal length, f-number, exposure time, ISO or
 35 mm-equivalent focal length recorded as 0 (what cameras write when they do not know, e.g.
-colorchart.dng of ../shared/data written by Magic Lantern), a rational with a zero denominator,
+syoyo/tinydng's colorchart.dng, written by Magic Lantern), a rational with a zero denominator,
 and a SubjectDistance of 0 ("unknown") or with the numerator 0xFFFFFFFF ("infinity", which
 cameras also write when the focus distance is not known).
 
 Maker notes are not read. The one maintained Python EXIF reader that parses them (exifread
 3.5) gives Canon's ShotInfo ``SubjectDistance`` as a bare integer whose unit varies by model,
-and Nikon's ``ManualFocusDistance`` only for manually focused shots; none of the photos in
-``../shared/data`` carries either (the frobisher JPEGs have no maker note), so neither could be
-checked here.
+and Nikon's ``ManualFocusDistance`` only for manually focused shots; none of the public test
+photos read here carries either (the frobisher JPEGs of colour-hdri-tests-datasets have no maker
+note), so neither could be checked.
 
 References
 ----------

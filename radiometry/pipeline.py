@@ -1,16 +1,17 @@
 """The correction pipeline: raw or JPEG/TIFF in, linear flat-fielded undistorted TIFF out.
 
-One file goes through
+One file goes through these steps:
 
-    decode (raw: :func:`camoptics.radiometry.raw.decode_raw`; JPEG/TIFF: read, linearised through a response
-    curve when given, a 16-bit or float TIFF without one taken as linear)
-    -> dark (raw: subtracted in raw DN before scaling; others: in linear units)
-    -> flat-field (a fitted :class:`camoptics.radiometry.vignetting.VignettingModel` at the file's EXIF lens
-       setting, or a measured flat from flat frames decoded the same way)
-    -> white balance -> colour (camera RGB, XYZ or linear sRGB)
-    -> undistort (:class:`camoptics.calibration.undistort.Undistorter`, remap tables cached per process)
-    -> write a 16-bit or float32 TIFF and a JSON sidecar recording every step and parameter and
-       the EXIF read.
+1. decode (raw: :func:`camoptics.radiometry.raw.decode_raw`; JPEG/TIFF: read, linearised through
+   a response curve when given, a 16-bit or float TIFF without one taken as linear);
+2. dark (raw: subtracted in raw DN before scaling; others: in linear units);
+3. flat-field (a fitted :class:`camoptics.radiometry.vignetting.VignettingModel` at the file's
+   EXIF lens setting, or a measured flat from flat frames decoded the same way);
+4. white balance, then colour (camera RGB, XYZ or linear sRGB);
+5. undistort (:class:`camoptics.calibration.undistort.Undistorter`, remap tables cached per
+   process);
+6. write a 16-bit or float32 TIFF and a JSON sidecar recording every step and parameter and the
+   EXIF read.
 
 :func:`correct_files` runs it over many files with :func:`camoptics.core.batch.run_batch` (processes
 or a Dask cluster, bounded in-flight work, keeps going past a bad file). Outputs are written
@@ -72,7 +73,7 @@ class CorrectionSettings:
     flats, darks : tuple of str
         Flat-field frames (a measured flat; exclusive with ``vignetting``) and dark frames.
     response : str or None
-        Response-curve JSON for JPEG/8-bit inputs (:class:`camoptics.radiometry.response.ResponseCurve`).
+        Response-curve JSON for JPEG/8-bit inputs (:class:`~camoptics.radiometry.response.curve.ResponseCurve`).
     output_dtype : str
         ``float32`` (values kept, may exceed 1) or ``uint16`` (0..1 -> 0..65535, clipped).
     white_level : float, str or None
@@ -293,7 +294,7 @@ def _response(path: str) -> Any:
 
 @functools.lru_cache(maxsize=2)
 def _image_dark(paths: tuple[str, ...], response: str | None) -> NDArray[np.float32]:
-    frames = [_read_linear_image(Path(p), response)[0] for p in paths]
+    frames = [read_linear_image(Path(p), response)[0] for p in paths]
     return np.mean(frames, axis=0).astype(np.float32)
 
 
@@ -301,8 +302,18 @@ def _image_dark(paths: tuple[str, ...], response: str | None) -> NDArray[np.floa
 # steps
 
 
-def _read_linear_image(path: Path, response: str | None) -> tuple[NDArray[np.float32], dict[str, Any]]:
+def read_linear_image(
+    path: str | os.PathLike[str], response: str | None = None
+) -> tuple[NDArray[np.float32], dict[str, Any]]:
+    """A non-raw image (TIFF, PNG, JPEG, ...) as linear float32 RGB, and the record of how.
+
+    Linearised through the response curve file ``response`` (``response.json``) when given;
+    otherwise 16-bit codes are taken as linear (``x / 65535``) and floats as they are, and an
+    8-bit image is refused (its codes are not linear). An alpha channel is dropped.
+    """
     from camoptics.core.io import read_image
+
+    path = Path(path)
 
     img = read_image(path)
     if img.ndim not in (2, 3) or min(img.shape[:2]) < 2:
@@ -369,7 +380,7 @@ def _decode_linear(
         ):
             rec.pop(k, None)  # applied later, after the flat-field, and recorded there
         return dec.image, rec, dec.info
-    img, rec = _read_linear_image(path, response)
+    img, rec = read_linear_image(path, response)
     if darks:
         d = _image_dark(darks, response)
         if d.shape != img.shape:

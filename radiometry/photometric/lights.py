@@ -1,6 +1,7 @@
 """Light directions: calibration from a chrome (mirror) sphere, and light files.
 
-A mirror sphere shows each distant light as a small highlight. At the highlight the sphere's
+The procedure is PSBox's [1]_; the lights are Woodham's calibrated distant sources [2]_. A
+mirror sphere shows each distant light as a small highlight. At the highlight the sphere's
 normal ``n`` bisects the viewing direction ``v = (0, 0, 1)`` and the light, so the light is the
 **mirror reflection of the view direction about the normal**,
 
@@ -146,7 +147,7 @@ def highlight_position(
 
 
 def reflect_view(normals: ArrayLike) -> NDArray[np.float64]:
-    """Mirror the view direction v = (0, 0, 1) about unit normals: ``s = 2 (n . v) n - v``."""
+    """Mirror the view direction v = (0, 0, 1) about unit normals: ``s = 2 (n.v) n - v``."""
     n = np.asarray(normals, dtype=np.float64)
     s = 2 * n[..., 2:3] * n
     s[..., 2] -= 1.0
