@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike
 from camoptics.radiometry.response._stack import ClipLevels, detect_clip_levels
 from camoptics.radiometry.response._stack import channel_names as channel_names  # for hdr
 from camoptics.radiometry.response._stack import check_times as check_times  # for hdr
-from camoptics.radiometry.response._stack import level_histograms as level_histograms  # for hdr
+from camoptics.radiometry.response._stack import clip_histograms as clip_histograms  # for hdr
 from camoptics.radiometry.response.curve import ResponseCurve, ResponseQuality
 from camoptics.radiometry.response.debevec1997 import calibrate_debevec1997
 from camoptics.radiometry.response.mitsunaga1999 import calibrate_mitsunaga1999
