@@ -1,8 +1,11 @@
 """Resource limits, substitutions and the error boundary (issue 14): each acceptance line, measured.
 
-- a DNG whose ImageWidth says 593653 instead of its real width is refused from its header, with
-  little memory (tracemalloc's peak, not a wall clock: benchmarks measure time), both a DNG
-  written here and a 3-byte patch of ../shared/data's Blackmagic.dng;
+- a DNG whose ImageWidth says 593653 instead of its real width is refused from its header, both
+  a DNG written here and a 3-byte patch of ../shared/data's Blackmagic.dng: ``camoptics raw
+  info`` and ``camoptics correct`` run as a user runs them (a fresh process) peak under 200 MB of
+  resident memory (the process's ``ru_maxrss``, children included) and use under 1 s of CPU,
+  interpreter start and imports included (CPU time, not a wall clock: it does not grow with the
+  machine's load; the issue measured 23 s and 5.1 GB);
 - the pixel limit holds for every reader, ``--max-pixels`` raises it for one run only, and
   batch workers (processes) run under the caller's limit;
 - a 439-byte YAML alias bomb is refused by every YAML reader;
@@ -28,8 +31,12 @@ from camoptics.core.limits import DEFAULT_MAX_PIXELS, PixelLimitError, max_pixel
 from tests.badinput import corpus as C  # noqa: N812
 from tests.conftest import shared_path
 
-#: tracemalloc's peak while refusing the corrupt DNG must stay under this (issue 14: 200 MB).
+#: Peak memory while refusing the corrupt DNG or the alias bomb (issue 14: 200 MB): tracemalloc's
+#: peak in-process, the resident set size (``ru_maxrss``) of a fresh ``camoptics`` process.
 MEMORY_BOUND = 200 * 2**20
+#: CPU seconds (user + system) of a whole ``camoptics`` process that refuses one of them (issue
+#: 14: "under 1 s"); the interpreter's start and the imports are inside it.
+CPU_BOUND = 1.0
 
 
 def _peak(fn):
@@ -42,36 +49,60 @@ def _peak(fn):
     return peak
 
 
-def _refuses_wide_dng(path: Path) -> int:
+def _measured_cli(tmp_path: Path, *args: object) -> tuple[int, str, float, int]:
+    """Run ``python -m camoptics ARGS`` as a user does; (exit status, stderr, CPU seconds, peak RSS
+    bytes) of that process and its children, from ``wait4``'s resource usage (Linux reports
+    ``ru_maxrss`` in KiB)."""
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "wb") as err:
+        cmd = [sys.executable, "-m", "camoptics", *map(str, args)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    scale = 1 if sys.platform == "darwin" else 1024
+    return proc.returncode, err_path.read_text(), usage.ru_utime + usage.ru_stime, usage.ru_maxrss * scale
+
+
+def _readers_refuse_wide_dng(path: Path) -> None:
     from camoptics.radiometry.raw import decode_raw, read_raw_info
 
-    def both():
-        for fn in (read_raw_info, decode_raw):
-            with pytest.raises(PixelLimitError, match="593653 x"):
-                fn(path)
-
-    return _peak(both)
+    for fn in (read_raw_info, decode_raw):
+        with pytest.raises(PixelLimitError, match="593653 x"):
+            fn(path)
 
 
-def test_a_dng_claiming_593653_px_width_is_refused_from_its_header(tmp_path, run_cli):
-    # a real DNG (44 x 200, RGGB) whose IFD-0 ImageWidth is patched: 3 bytes, as in the issue;
-    # 593653 x 200 px = 119 Mpx, over the default limit
-    src = C.write_dng(tmp_path / "ok.dng", np.random.default_rng(0).integers(300, 4000, (200, 44)))
+def _refused_lightly(tmp_path: Path, *args: object) -> str:
+    code, err, cpu, rss = _measured_cli(tmp_path, *args)
+    assert code == 2 and "593653 x" in err and "--max-pixels" in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert rss < MEMORY_BOUND, f"{args[0]}: peak RSS {rss / 2**20:.0f} MB"
+    assert cpu < CPU_BOUND, f"{args[0]}: {cpu:.2f} s of CPU"
+    return err
+
+
+def test_a_dng_claiming_593653_px_width_is_refused_from_its_header(tmp_path):
+    # a real DNG (44 x 2200, RGGB) whose IFD-0 ImageWidth is patched: 3 bytes, as in the issue;
+    # 593653 x 2200 px = 1306 Mpx, over the default limit
+    src = C.write_dng(tmp_path / "ok.dng", np.random.default_rng(0).integers(300, 4000, (2200, 44)))
     wide = C.patch_image_width(src, tmp_path / "wide.dng", 593653)
     assert sum(a != b for a, b in zip(src.read_bytes(), wide.read_bytes(), strict=True)) == 3
-    assert _refuses_wide_dng(wide) < MEMORY_BOUND
-    code, out, err = run_cli("raw", "info", wide)
-    assert code == 2 and out == "" and err.count("\n") == 1 and "--max-pixels" in err
+    _readers_refuse_wide_dng(wide)
+    assert _peak(lambda: _readers_refuse_wide_dng(wide)) < MEMORY_BOUND
+    _refused_lightly(tmp_path, "raw", "info", wide)
+    _refused_lightly(tmp_path, "correct", wide, "--out", tmp_path / "out", "--workers", "1")
+    assert not list((tmp_path / "out").glob("*.tif"))  # no image written (the records folder may be)
 
 
 @pytest.mark.shared_data
-def test_blackmagic_dng_with_width_593653_is_refused_with_little_memory(tmp_path, run_cli):
+def test_blackmagic_dng_with_width_593653_is_refused_with_little_memory(tmp_path):
+    # the issue's file: 23 s and 5.1 GB in raw info, 48 s, 8.3 GB and a 3.9 GB TIFF in correct
     src = shared_path("raw", "blackmagic_pocket4k_dng", "Blackmagic.dng")
     wide = C.patch_image_width(src, tmp_path / "Blackmagic.dng", 593653)
     assert sum(a != b for a, b in zip(src.read_bytes(), wide.read_bytes(), strict=True)) == 3
-    assert _refuses_wide_dng(wide) < MEMORY_BOUND
-    code, _, err = run_cli("correct", wide, "--out", tmp_path / "out", "--workers", "1")
-    assert code == 2 and "exceeds the limit" in err and not list((tmp_path / "out").glob("*.tif"))
+    _readers_refuse_wide_dng(wide)
+    _refused_lightly(tmp_path, "raw", "info", wide)
+    err = _refused_lightly(tmp_path, "correct", wide, "--out", tmp_path / "out", "--workers", "1")
+    assert "exceeds the limit" in err and not list((tmp_path / "out").glob("*.tif"))
 
 
 def test_every_image_reader_checks_the_header_before_decoding(tmp_path):
@@ -177,6 +208,13 @@ def test_a_439_byte_alias_bomb_is_refused_by_every_yaml_reader(tmp_path):
             load_camera(opencv)
 
     assert _peak(refuse_all) < MEMORY_BOUND
+    # and as a user meets it: a fresh process, under 1 s of CPU and 200 MB (the issue: 47 s, 3 GB)
+    for args in (("export", ros, "--to", "json", "--out", tmp_path / "c.json"),
+                 ("board", board, "--out", tmp_path / "b.png"),
+                 ("rectify", "--rig", kalibr, "--out", tmp_path / "r", board)):  # fmt: skip
+        code, err, cpu, rss = _measured_cli(tmp_path, *args)
+        assert code == 2 and "alias" in err and err.count("\n") == 1, (args[0], err)
+        assert rss < MEMORY_BOUND and cpu < CPU_BOUND, (args[0], rss / 2**20, cpu)
 
 
 def test_workers_are_chosen_from_free_memory_as_well_as_cpus(tmp_path, monkeypatch):
