@@ -2,22 +2,33 @@
 ``--workers 2`` and on a Dask scheduler with threaded workers; time-outs reported; duplicates
 dropped; corner caches validated.
 
-The videos are ChArUco renders made here (calibration.synthetic), written as MPEG-4 files, so
-detection runs over an open ``cv2.VideoCapture`` as it does on real captures. The same check on
-../shared/data's caliscope videos (cam_1.mp4 + cam_2.mp4, the issue's "Done when") was run by hand
-(README, "Nothing lost, nothing hidden"); it is too slow for the suite.
+The determinism check runs on the issue's own input, ../shared/data's caliscope videos cam_1.mp4 +
+cam_2.mp4 (real H.264 webcam captures, 2 x 48 frames; the issue saw 84 and 85 views on two runs
+of a threaded Dask cluster, 7 frames lost to time-outs): three runs in fresh processes with one
+worker, one with ``--workers 2`` and one on a local Dask cluster whose worker runs two threads
+must print the same ``--json``, every number and every view named in it. Without ../shared/data
+the same check runs on ChArUco renders made here (calibration.synthetic) written as MPEG-4 files,
+so detection still runs over an open ``cv2.VideoCapture``; those renders also serve the cheaper
+tests below.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.conftest import SHARED_DATA, shared_path
+
 BOARD = "charuco:5x7:30mm:22mm:DICT_5X5_100"
+#: caliscope's board (charuco.toml): 4 x 5 squares of 5.4 cm, markers 0.75 of a square.
+CALISCOPE_BOARD = "charuco:4x5:54mm:40.5mm:DICT_4X4_1000"
 
 
 @pytest.fixture(scope="module")
@@ -43,22 +54,49 @@ def videos(tmp_path_factory):
     return out
 
 
-def _calibrate(run_cli, videos, *extra):
-    code, out, err = run_cli("calibrate", *videos, "--board", BOARD, "--no-cache", "--json", *extra)
-    assert code == 0, err
-    d = json.loads(out)
-    return d["views_used"], d["views_total"], d["K"], d["dist"], d["timeouts"]
+def _calibrate_json(videos: list[Path], board: str, *extra: str, env: dict[str, str]) -> dict:
+    """``camoptics calibrate VIDEOS --json`` in a fresh process (as a user runs it); its JSON."""
+    cmd = [sys.executable, "-m", "camoptics", "calibrate", *map(str, videos), "--board", board, "--no-cache", "--json"]
+    res = subprocess.run([*cmd, *extra], capture_output=True, text=True, timeout=900, env=env)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def _check_deterministic(videos: list[Path], board: str, min_views: int) -> dict:
+    distributed = pytest.importorskip("dask.distributed")
+    # every run gets the environment of the user's shell: a LocalCluster sets OMP_NUM_THREADS=1
+    # (and PYTHONHASHSEED) in its own process's environment for the workers it spawns, and a
+    # CLI started from there would inherit it (a BLAS on one thread sums in another order)
+    env = dict(os.environ)
+    runs = [_calibrate_json(videos, board, "--workers", "1", env=env) for _ in range(3)]
+    first = runs[0]
+    assert first["views_used"] >= min_views and first["timeouts"] == [], first["timeouts"]
+    for other in runs[1:]:
+        assert other == first, "two local runs differ"
+    assert _calibrate_json(videos, board, "--workers", "2", env=env) == first, "--workers 2 differs from one worker"
+    # a real scheduler whose worker runs tasks in two threads: the issue's fork with an open
+    # capture happened there; the bounded searches now run in a helper process, never a fork
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as lc:
+        assert _calibrate_json(videos, board, "--dask", lc.scheduler_address, env=env) == first, "the Dask run differs"
+    return first
 
 
 @pytest.mark.slow
-def test_local_workers_and_a_threaded_dask_cluster_give_the_same_views_and_K(videos, run_cli):
-    distributed = pytest.importorskip("dask.distributed")
-    local = [_calibrate(run_cli, videos, "--workers", "1") for _ in range(2)]
-    assert local[0] == local[1] and local[0][0] >= 10 and local[0][4] == []
-    assert _calibrate(run_cli, videos, "--workers", "2") == local[0]
-    # threaded workers: the bounded searches run in helper processes there, never in a fork
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as lc:
-        assert _calibrate(run_cli, videos, "--dask", lc.scheduler_address) == local[0]
+@pytest.mark.shared_data
+def test_cam_1_and_cam_2_give_the_same_views_and_K_locally_with_workers_and_on_dask():
+    folder = shared_path("calib", "caliscope_charuco_intrinsic")
+    videos = [folder / "cam_1.mp4", folder / "cam_2.mp4"]
+    first = _check_deterministic(videos, CALISCOPE_BOARD, min_views=80)
+    # the README's numbers ("Nothing lost, nothing hidden"): 85 views of 96, fx 716.81 px
+    assert (first["views_used"], first["views_total"]) == (85, 96)
+    assert first["K"][0][0] == pytest.approx(716.81, abs=0.01)
+
+
+@pytest.mark.slow
+def test_renders_give_the_same_views_and_K_locally_with_workers_and_on_dask(videos):
+    if (SHARED_DATA / "calib" / "caliscope_charuco_intrinsic" / "cam_2.mp4").exists():
+        pytest.skip("the same check runs on the caliscope videos (test above)")
+    _check_deterministic(videos, BOARD, min_views=10)
 
 
 def test_a_search_bounded_from_a_thread_equals_the_forked_one(videos):
