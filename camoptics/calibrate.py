@@ -429,6 +429,11 @@ def _warn(s: dict[str, Any]) -> None:
             f"{os.path.basename(u['input'])}: {u['error']}" for u in s["unreadable"][:6]), err=True)
 
 
+#: Most knots per axis of the splined model (mrcal's splined models use tens: 30x18 and 60x35 in
+#: its documentation; two knot values per knot, so 200x200 is 80,000 unknowns already).
+MAX_SPLINE_KNOTS = 200
+
+
 def _knots(text: str) -> tuple[int, int]:
     """``"12x9"`` -> (12, 9)."""
     parts = text.lower().split("x")
@@ -436,8 +441,8 @@ def _knots(text: str) -> tuple[int, int]:
         nx, ny = (int(p) for p in parts)
     except ValueError:
         raise ValueError(f"expected --spline-knots NXxNY (e.g. 12x9), got {text!r}") from None
-    if nx < 4 or ny < 4:
-        raise ValueError(f"expected at least 4x4 spline knots, got {nx}x{ny}")
+    if not (4 <= nx <= MAX_SPLINE_KNOTS and 4 <= ny <= MAX_SPLINE_KNOTS):
+        raise ValueError(f"expected --spline-knots from 4x4 to {MAX_SPLINE_KNOTS}x{MAX_SPLINE_KNOTS}, got {nx}x{ny}")
     return nx, ny
 
 

@@ -62,7 +62,8 @@ _from = click.option(
     help="Take the defaults from a photo's EXIF (JPEG/TIFF or raw file): focal length, f-number, focus "
     "distance, exposure, ISO, camera body. Options given explicitly override it.",
 )
-_wavelength = click.option("--wavelength", type=LENGTH, default="550nm", show_default=True, help="Wavelength.")
+_wavelength = click.option("--wavelength", type=POSITIVE_LENGTH, default="550nm", show_default=True,
+                           help="Wavelength.")
 
 
 class _Defaults:

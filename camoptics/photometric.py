@@ -223,6 +223,8 @@ def stereo(inputs: tuple[Path, ...], lights_file: Path | None, chrome: tuple[Pat
         raise ValueError(f"{where}expected {images.shape[0]} light directions (one per image), "
                          f"got {len(lights)}")
     table = None
+    if cal_sphere is not None and method != "lookup":
+        raise ValueError(f"--calibration-sphere goes with --method lookup, got --method {method}")
     if method == "lookup":
         if cal_sphere is None:
             raise ValueError("--method lookup needs --calibration-sphere FOLDER, got none")

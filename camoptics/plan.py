@@ -40,6 +40,9 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
         raise ValueError(f"--image-size: expected WIDTHxHEIGHT in pixels such as 1920x1080, got {text!r}") from None
     if w <= 0 or h <= 0:
         raise ValueError(f"--image-size: expected positive pixel counts, got {text!r}")
+    from camoptics.core.limits import check_pixels
+
+    check_pixels(w, h, "--image-size", hint="a typo? raise the limit with --max-pixels if not")
     return w, h
 
 

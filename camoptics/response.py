@@ -42,8 +42,13 @@ def _exclusion_mask(imgs: list[Any], colours: tuple[str, ...]) -> Any:
     if not colours:
         return None
     mask = np.ones(imgs[0].shape[:2], bool)
+    top = np.iinfo(imgs[0].dtype).max if np.issubdtype(imgs[0].dtype, np.integer) else None
     for text in colours:
         rgb = np.asarray(parse_vector(text, 3))
+        if not (np.all(np.isfinite(rgb)) and np.all(rgb >= 0) and np.all(rgb == np.round(rgb))
+                and (top is None or np.all(rgb <= top))):
+            limit = f" up to {top}" if top is not None else ""
+            raise ValueError(f"--exclude-colour: expected R,G,B codes (whole numbers from 0{limit}), got {text!r}")
         for im in imgs:
             if im.ndim == 3:
                 mask &= ~np.all(im[..., :3] == rgb[None, None, :], axis=2)

@@ -222,6 +222,24 @@ def sfs(image: Path, light: str, mask_file: Path | None, method: str, lam: float
     if (mask is None and not (img > 0).any()) or (mask is not None and not (img[mask] > 0).any()):
         raise ValueError(f"{image}: expected an image with lit object pixels, got a black image"
                          + ("" if mask is None else f" inside {mask_file}"))
+    # the ground truth is read and checked before the solve: a bad file costs no solve, and
+    # nothing is written for a run that is refused
+    shape = img.shape[:2]
+    nt = zt = None
+    if truth_height_file is not None and truth_file is None:
+        raise ValueError("--truth-height goes with --truth (the normal map the errors are measured against)")
+    if truth_file is not None:
+        nt = read_normal_map(truth_file)
+        if nt.shape[:2] != shape:
+            raise ValueError(f"--truth: expected a {shape} normal map, got {nt.shape[:2]}")
+    if truth_height_file is not None:
+        zt = read_npy(truth_height_file, what="a height map (H, W)")
+        if zt.shape != shape:
+            raise ValueError(f"--truth-height: expected a {shape} height map, got {zt.shape}")
+        inside = np.ones(shape, bool) if mask is None else mask
+        if np.isinf(zt).any() or not (inside & np.isfinite(zt)).any():
+            raise ValueError(f"{truth_height_file}: expected finite heights (NaN outside the object) inside the "
+                             "mask, got none or infinite values")
     kwargs: dict[str, Any] = {}
     if method == "ikeuchi-horn":
         kwargs = {"lam": lam, "iterations": iterations}
@@ -253,13 +271,7 @@ def sfs(image: Path, light: str, mask_file: Path | None, method: str, lam: float
     }
     if method == "ikeuchi-horn":
         summary["lambda"] = lam
-    if truth_file is not None:
-        nt = read_normal_map(truth_file)
-        if nt.shape[:2] != res.mask.shape:
-            raise ValueError(f"--truth: expected a {res.mask.shape} normal map, got {nt.shape[:2]}")
-        zt = None if truth_height_file is None else read_npy(truth_height_file, what="a height map (H, W)")
-        if zt is not None and zt.shape != res.mask.shape:
-            raise ValueError(f"--truth-height: expected a {res.mask.shape} height map, got {zt.shape}")
+    if nt is not None:
         if zt is not None:
             summary.update(evaluate_sfs(res, nt, zt).to_dict())
         else:

@@ -134,6 +134,19 @@ def build(root: Path) -> dict[str, Path]:
     cv2.imwrite(str(out["right"]), np.ascontiguousarray(scene[:, ::-1]))
     out["grey"] = root / "grey.png"
     cv2.imwrite(str(out["grey"]), cv2.cvtColor(scene, cv2.COLOR_BGR2GRAY))
+    # ground truth for shape from shading on the grey image: a sphere's normals and heights
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (0.45 * h) ** 2
+    inside = r2 < 1
+    nz = np.sqrt(np.clip(1 - r2, 0, 1))
+    normals = np.dstack([(xx - (w - 1) / 2) / (0.45 * h), -(yy - (h - 1) / 2) / (0.45 * h), nz]).astype(np.float32)
+    normals[~inside] = 0
+    out["grey_normals"] = root / "grey_normals.npy"
+    np.save(out["grey_normals"], normals)
+    out["grey_height"] = root / "grey_height.npy"
+    np.save(out["grey_height"], np.where(inside, nz * 0.45 * h, np.nan).astype(np.float32))
+    out["grey_mask"] = root / "grey_mask.png"
+    cv2.imwrite(str(out["grey_mask"]), (inside * 255).astype(np.uint8))
     out["tiff16"] = root / "lin.tif"
     tifffile.imwrite(out["tiff16"], (scene.astype(np.uint16) * 200), photometric="rgb")
     out["tiff16b"] = root / "lin2.tif"
@@ -187,6 +200,10 @@ def build(root: Path) -> dict[str, Path]:
     out["height"] = out["diligent"] / "height_gt.npy"
     out["K"] = root / "K.txt"
     out["K"].write_text("500 0 63.5\n0 500 63.5\n0 0 1\n")  # the 128 x 128 photometric sample's camera
+    rig = Path(camoptics_data.path("rig_sample"))  # two cameras of rendered chessboard views
+    for cam in ("cam0", "cam1"):
+        out[f"rig_{cam}"] = root / "rig_sample" / cam
+        shutil.copytree(rig / cam, out[f"rig_{cam}"])
     raw_sample = Path(camoptics_data.path("raw_sample"))
     out["flat"] = root / "flat_0.tif"
     shutil.copy(raw_sample / "flat_0.tif", out["flat"])
@@ -346,8 +363,13 @@ EXTRA = {
 }
 
 
+#: Kinds made like another kind (the same variants).
+_LIKE = {"grey_normals": "normals", "grey_height": "height", "grey_mask": "mask"}
+
+
 def has_variant(kind: str, what: str) -> bool:
     """Whether :func:`variant` makes ``what`` for ``kind`` (an 8-bit PNG holds no NaN, ...)."""
+    kind = _LIKE.get(kind, kind)
     if what in ("missing", "empty", "truncated", "corrupted"):
         return kind not in ("views", "diligent", "bracket")
     if what == "oversized":
@@ -384,6 +406,7 @@ def variant(kind: str, what: str, src: Path, folder: Path) -> Path | None:
     the kind has none (:func:`has_variant`)."""
     if not has_variant(kind, what):
         return None
+    kind = _LIKE.get(kind, kind)
     folder.mkdir(parents=True, exist_ok=True)
     dst = folder / f"{what}_{src.name}"
     if what == "missing":
