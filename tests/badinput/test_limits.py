@@ -3,7 +3,7 @@
 - a DNG whose ImageWidth says 593653 instead of its real width is refused from its header, both
   a DNG written here and a 3-byte patch of ../shared/data's Blackmagic.dng: ``camoptics raw
   info`` and ``camoptics correct`` run as a user runs them (a fresh process) peak under 200 MB of
-  resident memory (the process's ``ru_maxrss``, children included) and use under 1 s of CPU,
+  resident memory (the process's high-water mark, children included) and use under 1 s of CPU,
   interpreter start and imports included (CPU time, not a wall clock: it does not grow with the
   machine's load; the issue measured 23 s and 5.1 GB);
 - the pixel limit holds for every reader, ``--max-pixels`` raises it for one run only, and
@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -32,7 +33,7 @@ from tests.badinput import corpus as C  # noqa: N812
 from tests.conftest import shared_path
 
 #: Peak memory while refusing the corrupt DNG or the alias bomb (issue 14: 200 MB): tracemalloc's
-#: peak in-process, the resident set size (``ru_maxrss``) of a fresh ``camoptics`` process.
+#: peak in-process, the peak resident set of a fresh ``camoptics`` process (:func:`_measured_cli`).
 MEMORY_BOUND = 200 * 2**20
 #: CPU seconds (user + system) of a whole ``camoptics`` process that refuses one of them (issue
 #: 14: "under 1 s"); the interpreter's start and the imports are inside it.
@@ -49,18 +50,38 @@ def _peak(fn):
     return peak
 
 
+#: Run in the measured process: the CLI, then its own peak resident set and CPU time, children
+#: included, written to the file named by $CAMOPTICS_MEASURE.
+_MEASURE = """
+import atexit, json, os, resource, sys
+def _report():
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    with open("/proc/self/status") as fh:
+        hwm = next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+    cpu = me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    with open(os.environ["CAMOPTICS_MEASURE"], "w") as fh:
+        json.dump({"kib": max(hwm, kids.ru_maxrss), "cpu": cpu}, fh)
+atexit.register(_report)
+from camoptics.cli import main
+main(sys.argv[1:])
+"""
+
+
 def _measured_cli(tmp_path: Path, *args: object) -> tuple[int, str, float, int]:
-    """Run ``python -m camoptics ARGS`` as a user does; (exit status, stderr, CPU seconds, peak RSS
-    bytes) of that process and its children, from ``wait4``'s resource usage (Linux reports
-    ``ru_maxrss`` in KiB)."""
-    err_path = tmp_path / "stderr.txt"
-    with open(err_path, "wb") as err:
-        cmd = [sys.executable, "-m", "camoptics", *map(str, args)]
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
-        _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    scale = 1 if sys.platform == "darwin" else 1024
-    return proc.returncode, err_path.read_text(), usage.ru_utime + usage.ru_stime, usage.ru_maxrss * scale
+    """Run the ``camoptics`` CLI with ARGS in a fresh interpreter, as a user does; (exit status,
+    stderr, CPU seconds, peak resident bytes) of that process and its children.
+
+    The peak is the process's own high-water mark (``VmHWM``, from its exec on) and its children's
+    ``ru_maxrss``, both read inside it: the ``ru_maxrss`` that ``wait4`` gives the test would
+    include the pytest process it was forked from (Linux keeps the high-water mark across exec).
+    """
+    if not Path("/proc/self/status").exists():
+        pytest.skip("needs Linux /proc/self/status (VmHWM) to measure the peak memory")
+    report = tmp_path / "measure.json"
+    res = subprocess.run([sys.executable, "-c", _MEASURE, *map(str, args)], capture_output=True, text=True,
+                         timeout=120, env={**os.environ, "CAMOPTICS_MEASURE": str(report)})  # fmt: skip
+    m = json.loads(report.read_text())
+    return res.returncode, res.stderr, m["cpu"], m["kib"] * 1024
 
 
 def _readers_refuse_wide_dng(path: Path) -> None:
