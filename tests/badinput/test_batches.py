@@ -4,7 +4,7 @@ dropped; corner caches validated.
 
 The determinism check runs on the issue's own input, ../shared/data's caliscope videos cam_1.mp4 +
 cam_2.mp4 (real H.264 webcam captures, 2 x 48 frames; the issue saw 84 and 85 views on two runs
-of a threaded Dask cluster, 7 frames lost to time-outs): three runs in fresh processes with one
+of a threaded Dask cluster, 7 frames lost to time-outs): three runs in fresh processes (started together) with one
 worker, one with ``--workers 2`` and one on a local Dask cluster whose worker runs two threads
 must print the same ``--json``, every number and every view named in it. Without ../shared/data
 the same check runs on ChArUco renders made here (calibration.synthetic) written as MPEG-4 files,
@@ -54,12 +54,28 @@ def videos(tmp_path_factory):
     return out
 
 
+def _calibrate_cmd(videos: list[Path], board: str, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "camoptics", "calibrate", *map(str, videos), "--board", board, "--no-cache", "--json",
+            *extra]  # fmt: skip
+
+
 def _calibrate_json(videos: list[Path], board: str, *extra: str, env: dict[str, str]) -> dict:
     """``camoptics calibrate VIDEOS --json`` in a fresh process (as a user runs it); its JSON."""
-    cmd = [sys.executable, "-m", "camoptics", "calibrate", *map(str, videos), "--board", board, "--no-cache", "--json"]
-    res = subprocess.run([*cmd, *extra], capture_output=True, text=True, timeout=900, env=env)
+    res = subprocess.run(_calibrate_cmd(videos, board, *extra), capture_output=True, text=True, timeout=900, env=env)
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout)
+
+
+def _calibrate_json_at_once(videos: list[Path], board: str, runs: int, *extra: str, env: dict[str, str]) -> list:
+    """``runs`` such processes started together (they share the CPUs, as a user's runs might)."""
+    procs = [subprocess.Popen(_calibrate_cmd(videos, board, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env=env) for _ in range(runs)]  # fmt: skip
+    out = []
+    for proc in procs:
+        stdout, stderr = proc.communicate(timeout=900)
+        assert proc.returncode == 0, stderr
+        out.append(json.loads(stdout))
+    return out
 
 
 def _check_deterministic(videos: list[Path], board: str, min_views: int) -> dict:
@@ -68,7 +84,7 @@ def _check_deterministic(videos: list[Path], board: str, min_views: int) -> dict
     # (and PYTHONHASHSEED) in its own process's environment for the workers it spawns, and a
     # CLI started from there would inherit it (a BLAS on one thread sums in another order)
     env = dict(os.environ)
-    runs = [_calibrate_json(videos, board, "--workers", "1", env=env) for _ in range(3)]
+    runs = _calibrate_json_at_once(videos, board, 3, "--workers", "1", env=env)
     first = runs[0]
     assert first["views_used"] >= min_views and first["timeouts"] == [], first["timeouts"]
     for other in runs[1:]:

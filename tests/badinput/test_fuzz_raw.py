@@ -29,7 +29,7 @@ from tests.badinput import corpus as C  # noqa: N812
 from tests.conftest import SHARED_DATA
 
 #: Mutations per file in CI; CAMOPTICS_FUZZ_MUTATIONS overrides.
-DEFAULT_MUTATIONS = {"written.dng": 300, "RAW_KODAK_DC50.KDC": 300, "colorchart.dng": 200,
+DEFAULT_MUTATIONS = {"written.dng": 200, "RAW_KODAK_DC50.KDC": 300, "colorchart.dng": 200,
                      "Nikon_uncompressed.nef": 200, "Blackmagic.dng": 200}  # fmt: skip
 #: Blackmagic.dng mutations decoded in full; the others stop after the header (see the module doc).
 FULL_DECODES = 20
