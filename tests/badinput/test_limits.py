@@ -8,7 +8,8 @@
   machine's load; the issue measured 23 s and 5.1 GB);
 - the pixel limit holds for every reader, ``--max-pixels`` raises it for one run only, and
   batch workers (processes) run under the caller's limit;
-- a 439-byte YAML alias bomb is refused by every YAML reader;
+- a 439-byte YAML alias bomb is refused by every YAML reader, and a fresh ``camoptics`` process
+  meeting it in a camera, board or rig file stays under the same 1 s of CPU and 200 MB;
 - workers are chosen from free memory as well as CPUs;
 - no import changes the process environment;
 - a raw file given to an image command is refused with the reason, never read as its preview;
