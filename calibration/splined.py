@@ -1,16 +1,17 @@
 """The splined stereographic lens model: a B-spline correction field over the stereographic
 projection, after mrcal's ``LENSMODEL_SPLINED_STEREOGRAPHIC``.
 
-A camera-frame point ``p`` is first projected stereographically (normalised, focal length 1),
+The model is mrcal's [1]_. A camera-frame point ``p`` is first projected stereographically [3]_
+(normalised, focal length 1)::
 
     theta = atan2(|p_xy|, p_z),    u = p_xy / |p_xy| * 2 tan(theta / 2) = 2 p_xy / (|p| + p_z),
 
-then corrected by two B-spline surfaces ``du = (du_x(u), du_y(u))`` whose control points lie on a
-regular ``Nx x Ny`` grid in ``u``, and finally ``q = f (u + du) + c``. With every control point at 0
-the model is the plain stereographic projection. The grid spacing is set by ``fov_x_deg``: the
-in-bounds region (where each spline patch is centred on its knots) spans ``|u_x| <=
-2 tan(fov_x / 4)`` and the same knot spacing vertically; outside it the nearest edge patch is
-extrapolated, which keeps the projection continuous.
+then corrected by two uniform B-spline [2]_ surfaces ``du = (du_x(u), du_y(u))`` whose control
+points lie on a regular ``Nx x Ny`` grid in ``u``, and finally ``q = f (u + du) + c``. With every
+control point at 0 the model is the plain stereographic projection. The grid spacing is set by
+``fov_x_deg``: the in-bounds region (where each spline patch is centred on its knots) spans
+``|u_x| <= 2 tan(fov_x / 4)`` and the same knot spacing vertically; outside it the nearest edge
+patch is extrapolated, which keeps the projection continuous.
 
 This module evaluates the model with its analytic derivatives. The control points are stored as
 the distortion vector of :class:`camoptics.calibration.models.CameraModel` in mrcal's order (for knot row
@@ -20,9 +21,9 @@ to a mrcal ``.cameramodel`` by renaming it.
 
 References
 ----------
-.. [1] D. Kogan, mrcal documentation, "Lens models" (lensmodels.org, "LENSMODEL_SPLINED_
-   STEREOGRAPHIC") and "Splined models" (splined-models.org): the projection, the knot layout and
-   the configuration (order, Nx, Ny, fov_x_deg).
+.. [1] D. Kogan, mrcal documentation, "Lens models" (lensmodels.org,
+   ``LENSMODEL_SPLINED_STEREOGRAPHIC``) and "Splined models" (splined-models.org): the projection,
+   the knot layout and the configuration (order, Nx, Ny, fov_x_deg).
 .. [2] C. de Boor, *A Practical Guide to Splines*, Springer, 1978, chapter IX (uniform
    B-splines; the cubic basis ``(1 - t)^3 / 6, (3 t^3 - 6 t^2 + 4) / 6, ...``).
 .. [3] J. P. Snyder, *Map Projections: A Working Manual*, USGS Professional Paper 1395, 1987,

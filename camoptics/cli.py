@@ -1,6 +1,6 @@
 """The ``camoptics`` entry point: command discovery, the error boundary, and output.
 
-Conventions every command follows (DESIGN.md, docs/conventions.md):
+Conventions every command follows (docs/conventions.md):
 
 - Results go to stdout: the table of a command, or with ``--json`` exactly one JSON object (SI
   units, the unit in the key). Progress bars, logs and warnings go to stderr, so

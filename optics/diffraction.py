@@ -1,6 +1,8 @@
 """Diffraction and exposure: Airy disk, diffraction-limited aperture, sharpest aperture, EV.
 
-All lengths in metres.
+All lengths in metres. The Airy disk is Born and Wolf's [1]_, the exposure values those of
+ISO 2720 and ISO 12232 [2]_, and the sharpest aperture balances defocus against diffraction as
+Merklinger does [3]_.
 
 References
 ----------
@@ -37,11 +39,11 @@ Float = float | NDArray[np.float64]
 
 
 def airy_disk_diameter(f_number: ArrayLike, wavelength: ArrayLike = 550e-9) -> Float:
-    """Airy disk diameter ``2.44 lambda N`` (to the first dark ring) on the sensor [1]_.
+    """Airy disk diameter ``2.44 lambda N`` (to the first dark ring) on the sensor [1].
 
     Examples
     --------
-    >>> round(airy_disk_diameter(3.3, 550e-9) / 2 * 1e3, 4)  # ecosystem R14: radius 0.0022 mm
+    >>> round(airy_disk_diameter(3.3, 550e-9) / 2 * 1e3, 4)  # radius 1.22 lambda N = 0.0022 mm
     0.0022
     """
     n = positive(f_number, "f-number", unit="")
@@ -106,7 +108,7 @@ def sharpest_aperture(
     Focus at the harmonic mean ``s`` of the limits (which equalises defocus at both ends). The
     defocus blur there is ``A / N`` with ``A = f^2 (s - near) / (near (s - f))`` (the lecture's
     blur circle), the Airy disk is ``B N`` with ``B = 2.44 lambda``. Both ``sqrt((A/N)^2 + (BN)^2)``
-    and ``A/N + BN`` are least at ``N = sqrt(A / B)`` [3]_.
+    and ``A/N + BN`` are least at ``N = sqrt(A / B)`` [3].
 
     Parameters
     ----------
@@ -137,11 +139,11 @@ def sharpest_aperture(
 
 
 def exposure_value(f_number: ArrayLike, exposure_time: ArrayLike) -> Float:
-    """Exposure value ``EV = log2(N^2 / t)``; EV 0 is f/1 at 1 s [2]_.
+    """Exposure value ``EV = log2(N^2 / t)``; EV 0 is f/1 at 1 s [2].
 
     Examples
     --------
-    >>> round(exposure_value(8, 1 / 250), 3)  # ecosystem R19: "EV 14 = 1/250 @ f/8", exactly 13.966
+    >>> round(exposure_value(8, 1 / 250), 3)  # the nominal "EV 14 = 1/250 at f/8", exactly 13.966
     13.966
     """
     n = positive(f_number, "f-number", unit="")
@@ -150,7 +152,7 @@ def exposure_value(f_number: ArrayLike, exposure_time: ArrayLike) -> Float:
 
 
 def exposure_value_100(f_number: ArrayLike, exposure_time: ArrayLike, iso: ArrayLike = 100) -> Float:
-    """ISO-normalised exposure value ``EV100 = log2(N^2 / t) - log2(S / 100)`` [2]_.
+    """ISO-normalised exposure value ``EV100 = log2(N^2 / t) - log2(S / 100)`` [2].
 
     Examples
     --------

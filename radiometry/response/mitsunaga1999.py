@@ -13,13 +13,14 @@ residual
 
 by Gauss-Newton from the paper's linear least-squares solution, with a step halving that keeps
 ``f`` positive at every observed code. Only pairs whose two samples are both observations
-(:func:`camoptics.radiometry.response._stack.observation_mask`: between the clipping levels found in the
+(``camoptics.radiometry.response._stack.observation_mask()``: between the clipping levels found in the
 data, not already saturated at a shorter exposure) count, weighted by the product of their hat
 weights. The order ``N`` is the one with the lowest held-out error (half the pixels) among the
 monotone fits. With ``refine_ratios=True`` the exposure ratios are refined from the given
 (approximate) ones by alternating with their closed-form log-domain update (the weighted mean
 of ``ln f(M_q) - ln f(M_{q+1})``, shared by the colour channels because the exposure is), with
-the total span of the bracket kept at its given value (see :func:`_fit`).
+the total span of the bracket kept at its given value (see ``_fit()``). It is off by default: with
+exact times it only adds freedom along the exponential ambiguity of Grossberg and Nayar [2]_.
 
 References
 ----------
@@ -54,14 +55,15 @@ ORDER_TOLERANCE = 0.0
 
 
 def polynomial_inverse_response(M: ArrayLike, coeffs: ArrayLike) -> NDArray[np.float64]:
-    """``f(M) = M^N + sum_{n=1}^{N-1} c_n (M^n - M^N)``, ``f(0) = 0``, ``f(1) = 1`` (eq. 3 of [1]_).
+    """``f(M) = M^N + sum_{n=1}^{N-1} c_n (M^n - M^N)``, ``f(0) = 0``, ``f(1) = 1`` (eq. 3 of [1]).
 
     ``coeffs`` are ``c_1..c_{N-1}`` (empty for the linear response ``N = 1``).
     """
     M = np.asarray(M, dtype=np.float64)
     c = np.asarray(coeffs, dtype=np.float64).ravel()
     base, B = _basis(M, c.size + 1)
-    return base + B @ c
+    out = base + B @ c
+    return float(out) if out.ndim == 0 else out  # type: ignore[return-value]  # scalar in, float out
 
 
 def _basis(M: NDArray[np.float64], N: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
