@@ -21,16 +21,17 @@ Each time is the best of as many runs as fill about half a second (at least 3).
 from __future__ import annotations
 
 import math
+import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-import camoptics.radiometry.raw  # noqa: F401  (first: sets OMP_NUM_THREADS=1 before rawpy loads libgomp)
 from benchmarks.common import print_rows, row, timed
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "raw"
+SHARED = Path(os.environ.get("CAMOPTICS_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "raw"
 FILES = {
     "colorchart.dng": SHARED / "tinydng_colorchart_dng" / "colorchart.dng",
     "Blackmagic.dng": SHARED / "blackmagic_pocket4k_dng" / "Blackmagic.dng",
@@ -44,7 +45,10 @@ def _rawpy(path: str, half: bool = False, algo: str | None = None) -> np.ndarray
     kw: dict[str, Any] = {}
     if algo:
         kw["demosaic_algorithm"] = getattr(rawpy.DemosaicAlgorithm, algo)
-    with rawpy.imread(path) as raw:
+    with warnings.catch_warnings():  # rawpy's fork warning in the batch rows' workers: one OpenMP thread
+        warnings.filterwarnings("ignore", message="rawpy is being used in a process created by multiprocessing")
+        raw = rawpy.imread(path)
+    with raw:
         out = raw.postprocess(half_size=half, gamma=(1, 1), no_auto_bright=True, output_bps=16,
                               adjust_maximum_thr=0.0, user_wb=[1, 1, 1, 1],
                               output_color=rawpy.ColorSpace.raw, user_flip=0, **kw)
@@ -101,6 +105,17 @@ def _slope(path: str, img: np.ndarray, method: str) -> str:
 
 
 def run(quick: bool = False) -> list[dict[str, Any]]:
+    """The rows; LibRaw (ours and the baseline alike) on one OpenMP thread, as our decode runs it."""
+    import rawpy  # noqa: F401  (loads libgomp, which the limit must see)
+    from threadpoolctl import threadpool_limits
+
+    # camoptics runs every LibRaw call on one OpenMP thread (camoptics.radiometry.raw._libraw_threads);
+    # the baseline gets the same, as it did when the module set OMP_NUM_THREADS=1 at import
+    with threadpool_limits(limits=1, user_api="openmp"):
+        return _run(quick)
+
+
+def _run(quick: bool) -> list[dict[str, Any]]:
     from camoptics.core.batch import run_batch
 
     rows: list[dict[str, Any]] = []

@@ -32,10 +32,6 @@ import hashlib
 import json
 import math
 import os
-import pickle
-import select
-import sys
-import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -45,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from camoptics.calibration.targets import Board, Charuco, Chessboard, CircleGrid, parse_board
+from camoptics.core.bounded import TimeLimitError
 
 __all__ = [
     "VIDEO_SUFFIXES",
@@ -61,7 +58,7 @@ __all__ = [
 
 #: File suffixes read as videos (frames sampled with cv2.VideoCapture).
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm"}
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3  # 3: entries carry the file hash and a checksum
 
 
 @dataclass(frozen=True)
@@ -270,10 +267,11 @@ def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     """
     import cv2
 
-    from camoptics.core.io import read_image
+    from camoptics.core.io import check_image_file, read_image
 
     p = Path(path)
     if p.suffix.lower() in {".jpg", ".jpeg"} and p.is_file():
+        check_image_file(p)  # a raw file named .jpg, a size over the pixel limit: refused undecoded
         buf = np.fromfile(p, dtype=np.uint8)
         if buf.size:
             try:  # imagecodecs' libjpeg-turbo: 15 % faster than cv2.imdecode here, same pixels
@@ -466,18 +464,24 @@ def _find_circles(
     return _up(c, s), np.arange(board.n_corners), "circles", s
 
 
+_DETECTORS: dict[str, Any] = {}
+
+
 def _charuco_detector(board: Charuco) -> Any:
+    """The ``cv2.aruco.CharucoDetector`` of a board, made once per process and board."""
     import cv2
 
-    det = cv2.aruco.CharucoDetector(board.cv_board())
+    det = _DETECTORS.get(board.spec)
+    if det is None:
+        det = _DETECTORS[board.spec] = cv2.aruco.CharucoDetector(board.cv_board())
     return det
 
 
 def _find_charuco(
-    grey: NDArray[np.uint8], board: Charuco, st: DetectionSettings, det: Any = None
+    grey: NDArray[np.uint8], board: Charuco, st: DetectionSettings
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], str, float] | None:
     small, s = _reduced(grey, st.max_side_px)
-    det = det or _charuco_detector(board)
+    det = _charuco_detector(board)
     corners, ids, _, _ = det.detectBoard(small)
     if ids is None or len(ids) < st.min_corners:
         return None
@@ -523,7 +527,6 @@ def detect(
     source: str = "<array>",
     frame: int | None = None,
     prefer: tuple[bool, bool] | None = None,
-    _det: Any = None,
 ) -> Detection | None:
     """Find the board in one image.
 
@@ -557,7 +560,7 @@ def detect(
         if isinstance(board, Chessboard):
             r = _find_chessboard(g, board, st)
         elif isinstance(board, Charuco):
-            r = _find_charuco(g, board, st, _det)
+            r = _find_charuco(g, board, st)
         else:
             r = _find_circles(g, board, st)
         if r is None:
@@ -587,64 +590,22 @@ def detect(
 # -- time bound --------------------------------------------------------------------------------
 
 
-class _DetectTimeoutError(Exception):
-    pass
+# the time bound is camoptics.core.bounded's: a forked child when that is safe, else a helper process
+_DetectTimeoutError = TimeLimitError
 
 
-def _call_with_time_limit(fn: Callable[[], Any], seconds: float | None) -> Any:
-    """Run ``fn`` in a forked child, return its result; raise ``_DetectTimeoutError`` if late.
+def _call_with_time_limit(fn: Callable[..., Any], seconds: float | None, *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)`` in a child process killed after ``seconds``
+    (:func:`camoptics.core.bounded.call_with_time_limit`); ``_DetectTimeoutError`` when late.
 
     OpenCV's detectors cannot be interrupted from Python (a signal handler only runs when the C
-    call returns), so the bound is a child process that is killed. Without ``os.fork`` (Windows)
-    the call runs in-process without a bound.
+    call returns), so the bound is a child process. A threaded process (a Dask worker with
+    several threads) or one holding an open video capture never forks: the call runs in a
+    helper interpreter instead, so ``fn`` must be a module-level function there.
     """
-    if seconds is None or not hasattr(os, "fork") or sys.platform == "win32":
-        return fn()
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # child
-        os.close(r)
-        code = 0
-        try:
-            try:
-                data = pickle.dumps((True, fn()))
-            except BaseException as exc:
-                try:  # the exception itself, so the caller sees the same type and message
-                    data = pickle.dumps((False, exc))
-                    pickle.loads(data)
-                except Exception:
-                    data = pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
-            with os.fdopen(w, "wb") as fh:
-                fh.write(data)
-        except BaseException:
-            code = 1
-        os._exit(code)
-    os.close(w)
-    chunks: list[bytes] = []
-    deadline = time.monotonic() + seconds
-    try:
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, 9)
-                raise _DetectTimeoutError(f"no result within {seconds:g} s")
-            ready, _, _ = select.select([r], [], [], left)
-            if ready:
-                b = os.read(r, 1 << 20)
-                if not b:
-                    break
-                chunks.append(b)
-    finally:
-        os.close(r)
-        with contextlib.suppress(ChildProcessError):
-            os.waitpid(pid, 0)
-    if not chunks:
-        raise RuntimeError("the detector process died without a result")
-    ok, value = pickle.loads(b"".join(chunks))
-    if not ok:
-        raise value
-    return value
+    from camoptics.core.bounded import call_with_time_limit
+
+    return call_with_time_limit(fn, seconds, *args, **kwargs)
 
 
 # -- sources: images, videos, cache ------------------------------------------------------------
@@ -658,18 +619,95 @@ def _file_hash(path: Path) -> str:
     return h.hexdigest()
 
 
-def _cache_file(path: Path, board: Board, st: DetectionSettings, cache_dir: Path | None) -> Path:
+def _cache_file(
+    path: Path, board: Board, st: DetectionSettings, cache_dir: Path | None, file_sha1: str | None = None
+) -> Path:
     key = hashlib.sha1(f"{_CACHE_VERSION}|{board.spec}|{st.key()}".encode()).hexdigest()[:12]
     folder = cache_dir if cache_dir is not None else path.parent / ".camoptics-corners"
-    return folder / f"{path.name}.{_file_hash(path)[:16]}.{key}.json"
+    return folder / f"{path.name}.{(file_sha1 or _file_hash(path))[:16]}.{key}.json"
 
 
-def _read_cache(p: Path) -> SourceDetections | None:
+def _entry_checksum(d: dict[str, Any]) -> str:
+    body = {k: v for k, v in d.items() if k != "checksum"}
+    return hashlib.sha1(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _read_cache(
+    p: Path,
+    board: Board | None = None,
+    file_sha1: str | None = None,
+    source: Path | None = None,
+    min_corners: int = 1,
+) -> SourceDetections | None:
+    """A cache entry that passes :func:`_cache_problem`, or ``None`` (then it is recomputed)."""
     try:
         d = json.loads(p.read_text(encoding="utf-8"))
-        return SourceDetections.from_dict(d, cached=True)
-    except (OSError, ValueError, KeyError, TypeError):
+        if not isinstance(d, dict):
+            return None
+        hit = SourceDetections.from_dict(d, cached=True)
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError):
         return None
+    if board is not None and _cache_problem(d, hit, board, file_sha1, source, min_corners) is not None:
+        return None
+    return hit
+
+
+def _cache_problem(
+    d: dict[str, Any],
+    hit: SourceDetections,
+    board: Board,
+    file_sha1: str | None,
+    source: Path | None,
+    min_corners: int = 1,
+) -> str | None:
+    """Why a corner-cache entry cannot be trusted, or ``None``.
+
+    It must be of this file (its recorded content hash), unmodified since it was written (its
+    checksum), and make sense for the board and the image: sizes positive (and the image's, from
+    its header), at most the board's points, ids unique and of the board, as many image as object
+    points, object points the board's (mirrored when the view is), every coordinate finite and
+    inside the image.
+    """
+    if file_sha1 is not None and d.get("file_sha1") != file_sha1:
+        return "recorded for other content"
+    if d.get("checksum") != _entry_checksum(d):
+        return "changed since it was written"
+    w, h = hit.image_size
+    if min(w, h) < 1 or hit.frames_tried < len(hit.detections) or hit.timeouts < 0:
+        return "bad counts"
+    if source is not None and source.suffix.lower() not in VIDEO_SUFFIXES:
+        from camoptics.core.limits import image_size
+
+        hdr = image_size(source)
+        if hdr is not None and (hdr[0], hdr[1]) != (w, h):
+            return f"image size {w}x{h} is not the file's {hdr[0]}x{hdr[1]}"
+    ref = board.object_points()
+    frames = [x.frame for x in hit.detections]
+    if len(set(frames)) != len(frames):
+        return "a frame twice"
+    for x in hit.detections:
+        n = len(x.ids)
+        if x.image_size != hit.image_size or not 0 < n <= board.n_corners:
+            return "bad point count"
+        if n != board.n_corners and not isinstance(board, Charuco):  # only ChArUco views are partial
+            return f"{n} of the board's {board.n_corners} points"
+        if isinstance(board, Charuco) and n < min_corners:
+            return f"{n} points, fewer than {min_corners}"
+        if len(x.image_points) != n or len(x.object_points) != n or len(set(x.ids.tolist())) != n:
+            return "bad point count"
+        if x.ids.min() < 0 or x.ids.max() >= board.n_corners:
+            return "ids not of this board"
+        pts = x.image_points
+        if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(x.object_points))):
+            return "points not finite"
+        if pts[:, 0].min() < -0.5 or pts[:, 1].min() < -0.5 or pts[:, 0].max() > w - 0.5 or pts[:, 1].max() > h - 0.5:
+            return "points outside the image"
+        want = ref[x.ids].copy()
+        if x.mirrored:
+            want[:, 0] = board.size_m[0] - want[:, 0]
+        if not np.allclose(x.object_points, want, rtol=0, atol=1e-9):
+            return "object points not the board's"
+    return None
 
 
 def _writable_folder(folder: Path) -> bool:
@@ -686,44 +724,70 @@ def _writable_folder(folder: Path) -> bool:
         return False
 
 
-def _write_cache(p: Path, result: SourceDetections) -> None:
-    from camoptics.core.io import write_json
+def _write_cache(p: Path, result: SourceDetections, file_sha1: str | None = None) -> None:
+    from camoptics.core.io import to_jsonable, write_json
 
     if not _writable_folder(p.parent):  # a read-only image folder just means no cache
         return
+    d = json.loads(json.dumps(to_jsonable({**result.to_dict(), "file_sha1": file_sha1})))
+    d["checksum"] = _entry_checksum(d)
     with contextlib.suppress(OSError):
-        write_json(p, result.to_dict())
+        write_json(p, d)
 
 
 def _video_frames(path: Path, max_frames: int) -> Any:
-    """Yield (index, frame) for about ``max_frames`` frames spread evenly over the video."""
+    """Yield (index, grey frame) for about ``max_frames`` frames spread evenly over the video.
+
+    The frame size the container states is checked against the pixel limit
+    (:func:`camoptics.core.limits.check_pixels`) before a frame is decoded. While the capture is
+    open (:func:`camoptics.core.bounded.capture_open`) no bounded search forks.
+    """
     import cv2
+
+    from camoptics.core.bounded import capture_open
+    from camoptics.core.limits import check_pixels
 
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise ValueError(f"{path}: expected a readable video, OpenCV cannot open it")
-    try:
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or 0
-        step = max(1, math.ceil(n / max_frames)) if n > 0 else 1
-        i = 0
-        taken = 0
-        while taken < max_frames:
-            ok = cap.grab()
-            if not ok:
-                break
-            if i % step == 0:
-                ok, frame = cap.retrieve()
-                if ok:
-                    taken += 1
-                    yield i, cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-            i += 1
-    finally:
-        cap.release()
+    with capture_open():
+        try:
+            w, h = cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)
+            if w > 0 and h > 0:
+                check_pixels(w, h, f"{path}: video frame")
+            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or 0
+            step = max(1, math.ceil(n / max_frames)) if n > 0 else 1
+            i = 0
+            taken = 0
+            while taken < max_frames:
+                ok = cap.grab()
+                if not ok:
+                    break
+                if i % step == 0:
+                    ok, frame = cap.retrieve()
+                    if ok and frame is not None:
+                        taken += 1
+                        yield i, frame if frame.ndim == 2 else cv2.cvtColor(frame[..., :3], cv2.COLOR_BGR2GRAY)
+                i += 1
+        finally:
+            cap.release()
 
 
 def _sb_in_process(board: Board, st: DetectionSettings) -> bool:
     """Whether the search starts with SB in this process (see :func:`_bounded_detect`)."""
     return isinstance(board, Chessboard) and st.detector in ("auto", "sb")
+
+
+def _detect_spec(
+    grey: NDArray[np.uint8],
+    spec: str,
+    st: DetectionSettings,
+    source: str = "<array>",
+    frame: int | None = None,
+    prefer: tuple[bool, bool] | None = None,
+) -> Detection | None:
+    """:func:`detect` with the board given by its spec (module level: it runs in helper processes)."""
+    return detect(grey, parse_board(spec), st, source=source, frame=frame, prefer=prefer)
 
 
 def _bounded_detect(
@@ -734,16 +798,16 @@ def _bounded_detect(
     source: str,
     frame: int | None = None,
     prefer: tuple[bool, bool] | None = None,
-    det: Any = None,
 ) -> Detection | None:
     """:func:`detect` with the time bound around the detectors that can run away.
 
     ``findChessboardCornersSB`` searches the reduced copies, so its time is bounded by their size
     (the worst measured: 0.76 s at 1280 x 853 on a texture of many small boards; 0.1-0.2 s on
     clutter, noise or a black frame): it runs in this process. The classic detector (minutes on
-    a cluttered 24-MP frame, opencv#23558), ChArUco and circle grids run in a forked child that is
-    killed when late: forking a process that holds a 24-MP image costs about 0.1 s of system
-    time, more than the SB search itself, so only the fallbacks pay it.
+    a cluttered 24-MP frame, opencv#23558), ChArUco and circle grids run in a child process that
+    is killed when late (:func:`_call_with_time_limit`): forking a process that holds a 24-MP
+    image costs about 0.1 s of system time, more than the SB search itself, so only the
+    fallbacks pay it.
 
     Raises
     ------
@@ -755,22 +819,22 @@ def _bounded_detect(
         if d is not None or st.detector == "sb":
             return d
         st = replace(st, detector="classic")
-    return _call_with_time_limit(
-        lambda: detect(grey, board, st, source=source, frame=frame, prefer=prefer, _det=det), st.timeout_s
-    )
+    return _call_with_time_limit(_detect_spec, st.timeout_s, grey, board.spec, st, source, frame, prefer)
 
 
-def _read_and_detect(
-    path: Path, board: Board, st: DetectionSettings, det: Any
-) -> tuple[tuple[int, int], Detection | None]:
+def _read_and_detect(path: Path, spec: str, st: DetectionSettings) -> tuple[tuple[int, int], Detection | None]:
     grey = read_grey(path)
-    return (grey.shape[1], grey.shape[0]), detect(grey, board, st, source=str(path), _det=det)
+    return (grey.shape[1], grey.shape[0]), detect(grey, parse_board(spec), st, source=str(path))
+
+
+def _grey_shape(path: Path) -> tuple[int, ...]:
+    return tuple(read_grey(path).shape[:2])
 
 
 def _bounded_size(path: Path, seconds: float | None) -> tuple[int, int]:
     """The size of an image whose search ran out of time (decoding it once more, bounded too)."""
     try:
-        h, w = _call_with_time_limit(lambda: read_grey(path).shape[:2], seconds)
+        h, w = _call_with_time_limit(_grey_shape, seconds, path)
     except _DetectTimeoutError:
         raise ValueError(f"{path}: expected an image that decodes within {seconds:g} s, it did not") from None
     return int(w), int(h)
@@ -786,28 +850,33 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
     path = Path(source)
     if not path.is_file():
         raise FileNotFoundError(f"input not found: {path}")
+    file_sha1 = _file_hash(path) if use_cache else None
     cache_path = (
-        _cache_file(path, board, st, Path(cache_dir) if cache_dir else None) if use_cache else None
+        _cache_file(path, board, st, Path(cache_dir) if cache_dir else None, file_sha1) if use_cache else None
     )
     if cache_path is not None and cache_path.is_file():
-        hit = _read_cache(cache_path)
+        # an entry that fails a check (another file's, edited, NaN or too few corners, points
+        # outside the image) is recomputed and written again
+        hit = _read_cache(cache_path, board, file_sha1, path, st.min_corners)
         if hit is not None:
             # the entry is keyed by content: it stays valid when the folder moves, but the path it
             # recorded is the old one, so it is reported under this file's name
             return replace(hit, source=str(path),
                            detections=tuple(replace(d, source=str(path)) for d in hit.detections))
-    det = _charuco_detector(board) if isinstance(board, Charuco) else None
     found: list[Detection] = []
     timeouts = 0
     if path.suffix.lower() in VIDEO_SUFFIXES:
         prefer: tuple[bool, bool] | None = None
         size = (0, 0)
         tried = 0
-        for idx, grey in _video_frames(path, st.video_max_frames):
+        # every sampled frame is decoded before any search: the capture (and FFmpeg's decoding
+        # threads) is closed again when the bounded searches fork (camoptics.core.bounded)
+        frames = list(_video_frames(path, st.video_max_frames))
+        for idx, grey in frames:
             tried += 1
             size = (grey.shape[1], grey.shape[0])
             try:
-                d = _bounded_detect(grey, board, st, source=str(path), frame=idx, prefer=prefer, det=det)
+                d = _bounded_detect(grey, board, st, source=str(path), frame=idx, prefer=prefer)
             except _DetectTimeoutError:
                 timeouts += 1
                 continue
@@ -827,7 +896,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
             else:
                 # read inside the bounded call: a worker that forks while it holds a decoded
                 # 24-MP image pays for it in copy-on-write faults (120 ms of system time)
-                size, d = _call_with_time_limit(lambda: _read_and_detect(path, board, st, det), st.timeout_s)
+                size, d = _call_with_time_limit(_read_and_detect, st.timeout_s, path, board.spec, st)
         except _DetectTimeoutError:
             timeouts = 1
             d = None
@@ -843,7 +912,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
         timeouts=timeouts,
     )
     if cache_path is not None and timeouts == 0:
-        _write_cache(cache_path, result)
+        _write_cache(cache_path, result, file_sha1)
     return result
 
 
@@ -854,6 +923,9 @@ class DetectionReport:
     board: Board
     sources: tuple[SourceDetections, ...]
     failed: tuple[tuple[str, str], ...] = field(default=())
+    #: Inputs dropped because their content is that of an earlier input
+    #: (:class:`camoptics.core.inputs.Duplicate`): a copy would count as an independent view.
+    duplicates: tuple[Any, ...] = field(default=())
 
     @property
     def detections(self) -> list[Detection]:
@@ -874,6 +946,11 @@ class DetectionReport:
     def inverted_sources(self) -> list[str]:
         """Sources in which the board is printed white on black."""
         return [s.source for s in self.sources if any(d.inverted for d in s.detections)]
+
+    @property
+    def timeouts(self) -> list[tuple[str, int]]:
+        """``(source, frames)`` of the sources whose search ran out of time on some frames."""
+        return [(s.source, s.timeouts) for s in self.sources if s.timeouts]
 
 
 def detect_sources(
@@ -905,15 +982,19 @@ def detect_sources(
     Returns
     -------
     DetectionReport
-        Per-source detections; unreadable inputs are listed in ``failed`` with the reason.
+        Per-source detections; unreadable inputs are listed in ``failed`` with the reason, and
+        inputs whose content repeats an earlier input's in ``duplicates`` (not detected: a copy
+        would count as a second independent view and shrink the error bars).
     """
     from camoptics.core.batch import run_batch
+    from camoptics.core.inputs import drop_duplicates
 
     b = parse_board(board) if isinstance(board, str) else board
     st = settings or DetectionSettings()
+    unique, duplicates = drop_duplicates(list(sources))
     items = [
-        (os.fspath(s), b.spec, asdict(st), os.fspath(cache_dir) if cache_dir else None, cache)
-        for s in sources
+        (s, b.spec, asdict(st), os.fspath(cache_dir) if cache_dir else None, cache)
+        for s in unique
     ]
     results = run_batch(
         _detect_one_source,
@@ -926,7 +1007,7 @@ def detect_sources(
     )
     ok = tuple(r.value for r in results if r.ok and r.value is not None)
     failed = tuple((r.item[0], r.error or "") for r in results if not r.ok)
-    return DetectionReport(board=b, sources=ok, failed=failed)
+    return DetectionReport(board=b, sources=ok, failed=failed, duplicates=tuple(duplicates))
 
 
 # -- no board anywhere: why? -------------------------------------------------------------------
@@ -1005,10 +1086,7 @@ def diagnose_no_board(
             gg = 255 - g if invert else g
             gg = np.ascontiguousarray(gg[:, ::-1]) if flip else gg
             try:
-                if (
-                    _call_with_time_limit(lambda gg=gg, b=b: detect(gg, b, st), st.timeout_s)
-                    is not None
-                ):
+                if _call_with_time_limit(_detect_spec, st.timeout_s, gg, b.spec, st) is not None:
                     n += 1
             except _DetectTimeoutError:
                 pass

@@ -146,7 +146,13 @@ def calibrate_camera(
     if not rep.detections:
         raise ValueError(diagnose_no_board([s.source for s in rep.sources], board, settings))
     solver = {"regularization": regularization, "board_warp": board_warp, "spline_knots": spline_knots}
-    cal = calibrate(rep.detections, board, model=model, outlier_rejection=outlier_rejection, **solver)
+    try:
+        cal = calibrate(rep.detections, board, model=model, outlier_rejection=outlier_rejection, **solver)
+    except ValueError as exc:
+        if not rep.duplicates:
+            raise
+        raise ValueError(f"{exc} ({len(rep.duplicates)} duplicate input(s) were dropped: "
+                         f"{rep.duplicates[0]})") from None
     no_board = [os.path.basename(s.source) for s in rep.sources if not s.detections]
     summary = _summary(cal, rep, no_board)
     circle = None
@@ -212,6 +218,8 @@ def _summary(cal: Calibration, rep: DetectionReport, no_board: list[str]) -> dic
         "unreadable": [{"input": s, "error": e} for s, e in rep.failed],
         "mirrored_inputs": [os.path.basename(s) for s in rep.mirrored_sources],
         "inverted_inputs": [os.path.basename(s) for s in rep.inverted_sources],
+        "duplicate_inputs": [d.to_dict() for d in rep.duplicates],
+        "timeouts": [{"input": s, "frames": n} for s, n in rep.timeouts],
         "warnings": list(cal.warnings),
         **_solver_summary(cal),
     }

@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from camoptics.cli import JSON_OPTION, emit, guard_outputs, print_table
+from camoptics.cli import JSON_OPTION, Number, emit, guard_outputs, print_table
 
 __all__ = ["COMMANDS", "export", "import_camera_cmd"]
 
@@ -29,6 +29,9 @@ def _parse_size(text: str | None) -> tuple[int, int] | None:
         ) from None
     if w <= 0 or h <= 0:
         raise ValueError(f"--image-size must be positive, got {text!r}")
+    from camoptics.core.limits import check_pixels
+
+    check_pixels(w, h, "--image-size", hint="a typo? raise the limit with --max-pixels if not")
     return w, h
 
 
@@ -126,7 +129,7 @@ def export(
 @click.option(
     "--camera-index",
     default=None,
-    type=int,
+    type=Number(int, minimum=0),
     help="Kalibr: which camN of the camchain; COLMAP: the CAMERA_ID (default the first).",
 )
 @JSON_OPTION

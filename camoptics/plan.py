@@ -14,7 +14,18 @@ from typing import Any
 
 import click
 
-from camoptics.cli import ANGLE, JSON_OPTION, LENGTH, DemoStep, emit, guard_outputs, print_table
+from camoptics.cli import (
+    ANGLE,
+    COUNT,
+    JSON_OPTION,
+    POSITIVE,
+    POSITIVE_LENGTH,
+    DemoStep,
+    Number,
+    emit,
+    guard_outputs,
+    print_table,
+)
 
 _MODELS = ["opencv4", "opencv5", "opencv8", "opencv12", "opencv14", "fisheye"]
 
@@ -29,6 +40,9 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
         raise ValueError(f"--image-size: expected WIDTHxHEIGHT in pixels such as 1920x1080, got {text!r}") from None
     if w <= 0 or h <= 0:
         raise ValueError(f"--image-size: expected positive pixel counts, got {text!r}")
+    from camoptics.core.limits import check_pixels
+
+    check_pixels(w, h, "--image-size", hint="a typo? raise the limit with --max-pixels if not")
     return w, h
 
 
@@ -206,6 +220,9 @@ def _detections(sources: list[str], corner_files: tuple[Path, ...], board: Any, 
             notes.append("unreadable: " + ", ".join(os.path.basename(s) for s, _ in rep.failed[:5]))
         if not rep.detections:
             notes.append(f"no board {board.spec} found in the {len(sources)} --from input(s)")
+        if rep.duplicates:  # dropped by detect_sources: a copy is no second view
+            click.echo(f"camoptics: warning: {len(rep.duplicates)} duplicate --from input(s) dropped: "
+                       + ", ".join(str(d) for d in rep.duplicates[:4]), err=True)
     dets += _read_corners(corner_files)
     return dets, notes
 
@@ -266,10 +283,10 @@ def _captured(dets: list[Any], board: Any, camera: Any, lens_model: str | None, 
               help="A calibrated camera (camera.yaml or any format camoptics import reads).")
 @click.option("--sensor", default=None,
               help="Nominal camera: sensor format (full-frame, aps-c-nikon, 1in, 6.4x4.8mm, ...).")
-@click.option("--focal", type=LENGTH, default=None, help="Nominal camera: focal length, e.g. 8mm.")
+@click.option("--focal", type=POSITIVE_LENGTH, default=None, help="Nominal camera: focal length, e.g. 8mm.")
 @click.option("--image-size", "image_size_text", default=None, metavar="WxH",
               help="Image size in pixels (default: from --from images or --video).")
-@click.option("--fx", "fx_px", type=float, default=None, help="Nominal camera: focal length in pixels (a guess).")
+@click.option("--fx", "fx_px", type=POSITIVE, default=None, help="Nominal camera: focal length in pixels (a guess).")
 @click.option("--model", "lens_model", type=click.Choice(_MODELS), default=None,
               help="Lens model the calibration will solve (default: the camera file's, else opencv5).")
 @click.option("--from", "from_paths", multiple=True, metavar="PATH",
@@ -278,19 +295,21 @@ def _captured(dets: list[Any], board: Any, camera: Any, lens_model: str | None, 
               type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Views already captured, as corner files (a .camoptics-corners cache JSON; repeatable).")
 @click.option("--no-cache", is_flag=True, help="Do not read or write the corner cache beside the --from images.")
-@click.option("--views", "n_views", type=int, default=5, show_default=True, help="Board poses to propose.")
-@click.option("--min-distance", type=LENGTH, default=None,
+@click.option("--views", "n_views", type=COUNT, default=5, show_default=True, help="Board poses to propose.")
+@click.option("--min-distance", type=POSITIVE_LENGTH, default=None,
               help="Nearest board distance, e.g. 0.3m (default: where the board fills the image width).")
-@click.option("--max-distance", type=LENGTH, default=None,
+@click.option("--max-distance", type=POSITIVE_LENGTH, default=None,
               help="Farthest board distance (default: 3x the nearest).")
-@click.option("--f-number", type=float, default=None, help="Aperture, for the depth of field (with --focus).")
-@click.option("--focus", type=LENGTH, default=None, help="Focus distance, for the depth of field (with --f-number).")
-@click.option("--coc", type=LENGTH, default=None, help="Circle of confusion (default: the sensor's diagonal/1500).")
+@click.option("--f-number", type=POSITIVE, default=None, help="Aperture, for the depth of field (with --focus).")
+@click.option("--focus", type=POSITIVE_LENGTH, default=None,
+              help="Focus distance, for the depth of field (with --f-number).")
+@click.option("--coc", type=POSITIVE_LENGTH, default=None,
+              help="Circle of confusion (default: the sensor's diagonal/1500).")
 @click.option("--max-tilt", type=ANGLE, default="45deg", show_default=True,
               help="Largest board tilt against the line of sight.")
-@click.option("--margin", "margin_px", type=float, default=4.0, show_default=True,
+@click.option("--margin", "margin_px", type=Number(minimum=0), default=4.0, show_default=True,
               help="Keep the board (and half a square of white border) this many pixels inside the image.")
-@click.option("--noise", "noise_px", type=float, default=None,
+@click.option("--noise", "noise_px", type=POSITIVE, default=None,
               help="Corner noise, px per coordinate (default: measured on the captured views, else 0.135).")
 @click.option("--simulate", is_flag=True, help="Predict a whole planned capture (--poses or --recipe) instead.")
 @click.option("--poses", "poses_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),

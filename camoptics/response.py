@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from camoptics.cli import JSON_OPTION, DemoStep, emit, guard_outputs, print_table
+from camoptics.cli import COUNT, JSON_OPTION, POSITIVE, DemoStep, Number, emit, guard_outputs, print_table
 
 _METHODS = ["debevec", "robertson", "mitsunaga", "debevec1997", "robertson2003", "mitsunaga1999"]
 
@@ -23,6 +23,12 @@ def _read_bracket(
 
     if len(images) < 2:
         raise ValueError(f"expected an exposure bracket of at least 2 images, got {len(images)}")
+    from camoptics.core.inputs import find_duplicates
+
+    dups = find_duplicates(images)
+    if dups:  # one image under two exposure times contradicts itself; under one, it adds nothing
+        raise ValueError(f"{dups[0].path} has the same content as {dups[0].same_as}; expected one image per "
+                         "exposure of the bracket")
     times, source = exposure_times_for(images, times_file)
     imgs = [read_image(p) for p in images]
     return imgs, times, source
@@ -36,8 +42,13 @@ def _exclusion_mask(imgs: list[Any], colours: tuple[str, ...]) -> Any:
     if not colours:
         return None
     mask = np.ones(imgs[0].shape[:2], bool)
+    top = np.iinfo(imgs[0].dtype).max if np.issubdtype(imgs[0].dtype, np.integer) else None
     for text in colours:
         rgb = np.asarray(parse_vector(text, 3))
+        if not (np.all(np.isfinite(rgb)) and np.all(rgb >= 0) and np.all(rgb == np.round(rgb))
+                and (top is None or np.all(rgb <= top))):
+            limit = f" up to {top}" if top is not None else ""
+            raise ValueError(f"--exclude-colour: expected R,G,B codes (whole numbers from 0{limit}), got {text!r}")
         for im in imgs:
             if im.ndim == 3:
                 mask &= ~np.all(im[..., :3] == rgb[None, None, :], axis=2)
@@ -142,19 +153,18 @@ def _curve_summary(curve: Any, out: Path, times: list[float], source: str) -> di
     help="Also write a PNG plot of the curves (log scale).",
 )
 @click.option(
-    "--samples", type=int, default=None, help="Sample pixels per channel (default per method)."
+    "--samples", type=COUNT, default=None, help="Sample pixels per channel (default per method)."
 )
 @click.option(
     "--smoothness",
-    default="auto",
-    show_default=True,
-    help="Debevec's lambda, 'auto' (a fixed smoothness/data ratio, scaled to the data), 'cv' "
-    "(two-fold cross-validation over pixels) or 'lcurve' (L-curve corner).",
+    default=None,
+    help="Debevec's lambda (a number > 0), 'auto' (a fixed smoothness/data ratio, scaled to the data; the "
+    "default), 'cv' (two-fold cross-validation over pixels) or 'lcurve' (L-curve corner).",
 )
 @click.option(
     "--saturation",
     "saturation_code",
-    type=int,
+    type=Number(int, minimum=0),
     default=None,
     metavar="CODE",
     help="Codes at or above CODE are clipped (default: found as the spike at the top of each "
@@ -163,7 +173,7 @@ def _curve_summary(curve: Any, out: Path, times: list[float], source: str) -> di
 @click.option(
     "--black",
     "black_code",
-    type=int,
+    type=Number(int, minimum=0),
     default=None,
     metavar="CODE",
     help="Codes at or below CODE are clipped (default: the spike at the bottom, if any).",
@@ -177,7 +187,8 @@ def _curve_summary(curve: Any, out: Path, times: list[float], source: str) -> di
     help="Mitsunaga: the times are nominal; refine the exposure ratios (self-calibration).",
 )
 @click.option(
-    "--bit-depth", type=int, default=None, help="Bits per sample (default: from the file's dtype)."
+    "--bit-depth", type=Number(int, minimum=1, maximum=16), default=None,
+    help="Bits per sample (default: from the file's dtype).",
 )
 @click.option(
     "--exclude-colour",
@@ -196,7 +207,7 @@ def response(
     out: Path,
     plot: Path | None,
     samples: int | None,
-    smoothness: str,
+    smoothness: str | None,
     no_monotone: bool,
     refine_times: bool,
     bit_depth: int | None,
@@ -206,10 +217,22 @@ def response(
     as_json: bool,
 ) -> None:
     """Fit the camera's inverse response curve from an exposure bracket (IMAGES of one scene)."""
+    import math
+
     from camoptics.radiometry.response import calibrate_response, resolve_method
 
-    imgs, times, source = _read_bracket(images, times_file)
     name = resolve_method(method)
+    if smoothness is not None and name != "debevec1997":
+        raise ValueError(f"--smoothness applies to --method debevec, got --method {method}")
+    lam: Any = smoothness or "auto"
+    if lam not in ("auto", "lcurve", "cv"):
+        try:
+            lam = float(lam)
+        except ValueError:
+            lam = math.nan
+        if not (math.isfinite(lam) and lam > 0):
+            raise ValueError(f"--smoothness: expected auto, cv, lcurve or a number > 0, got {smoothness!r}")
+    imgs, times, source = _read_bracket(images, times_file)
     kwargs: dict[str, Any] = {
         "mask": _exclusion_mask(imgs, exclude),
         "bit_depth": bit_depth,
@@ -217,17 +240,12 @@ def response(
         "black": black_code,
     }
     if samples is not None:
+        n_px = int(imgs[0].shape[0] * imgs[0].shape[1])
+        if samples > n_px:
+            raise ValueError(f"--samples: expected at most the {n_px} pixels of an image, got {samples}")
         kwargs["samples"] = samples
     if name == "debevec1997":
-        if smoothness in ("auto", "lcurve", "cv"):
-            kwargs["smoothness"] = smoothness
-        else:
-            try:
-                kwargs["smoothness"] = float(smoothness)
-            except ValueError:
-                raise ValueError(
-                    f"expected --smoothness auto, cv, lcurve or a number, got {smoothness!r}"
-                ) from None
+        kwargs["smoothness"] = lam
         kwargs["monotone"] = not no_monotone
     if refine_times:
         if name != "mitsunaga1999":
@@ -326,7 +344,7 @@ def response(
 @click.option(
     "--saturation",
     "saturation_code",
-    type=float,
+    type=Number(minimum=0, open_min=True),
     default=None,
     metavar="CODE",
     help="Coded input: codes at or above CODE are clipped (default: the histogram spike, as in "
@@ -335,7 +353,7 @@ def response(
 @click.option(
     "--black",
     "black_code",
-    type=float,
+    type=Number(minimum=0),
     default=None,
     metavar="CODE",
     help="Coded input: codes at or below CODE are clipped (default: the histogram spike).",
@@ -351,7 +369,7 @@ def response(
 @click.option(
     "--ghost",
     "ghost_stops",
-    type=float,
+    type=POSITIVE,
     default=None,
     metavar="STOPS",
     help="Repair moving content whose exposures disagree by more than STOPS stops.",

@@ -21,7 +21,17 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-__all__ = ["BatchResult", "default_workers", "failures_summary", "in_worker", "run_batch", "worker_mode"]
+from camoptics.core.limits import max_pixels
+
+__all__ = [
+    "BatchResult",
+    "choose_workers",
+    "default_workers",
+    "failures_summary",
+    "in_worker",
+    "run_batch",
+    "worker_mode",
+]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -50,8 +60,10 @@ def default_workers() -> int:
 
 
 def _describe(exc: BaseException) -> str:
-    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+    """One line for a failed item: the message of an input error, the type and a bug label else."""
+    from camoptics.core.errors import describe
+
+    return describe(exc)
 
 
 _IN_WORKER = False
@@ -94,22 +106,27 @@ def _die_with_parent() -> None:
 
     A killed CLI (``kill -9``) cannot shut its pool down, and a forked worker would otherwise go
     on writing for as long as its queue lasts. Linux delivers SIGKILL on the parent's death
-    (``prctl(PR_SET_PDEATHSIG)``); elsewhere, and as a second guard, a daemon thread polls the
-    parent's id.
+    (``prctl(PR_SET_PDEATHSIG)``; the pool starts its workers from the thread that submits, the
+    main thread of a CLI run); elsewhere a daemon thread polls the parent's id.
     """
     import signal
     import threading
     import time
 
     parent = os.getppid()
+    armed = False
     if sys.platform.startswith("linux"):
         with contextlib.suppress(Exception):
             import ctypes
 
             libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+            armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
     if os.getppid() != parent:  # the parent died before prctl took effect
         os._exit(1)
+    if armed:
+        # no watching thread then: a worker without threads may fork its time-bounded searches
+        # (camoptics.core.bounded.fork_is_safe)
+        return
 
     def watch() -> None:
         while True:
@@ -120,8 +137,12 @@ def _die_with_parent() -> None:
     threading.Thread(target=watch, name="camoptics-parent-watch", daemon=True).start()
 
 
-def _call_in_worker(func: Callable[[T], R], item: T) -> tuple[R | None, str | None]:
-    with worker_mode():
+def _call_in_worker(func: Callable[[T], R], item: T, max_pixels: int | None = None) -> tuple[R | None, str | None]:
+    """Run one item as a worker: :func:`in_worker` true, and the caller's pixel limit in force
+    (a Dask worker is another process that has not seen ``--max-pixels``)."""
+    from camoptics.core.limits import pixel_limit
+
+    with worker_mode(), pixel_limit(max_pixels):
         return _call(func, item)
 
 
@@ -134,6 +155,7 @@ def run_batch(
     progress: bool = True,
     description: str = "working",
     label: Callable[[T], str] = str,
+    memory_per_item: float | None = None,
 ) -> list[BatchResult[R]]:
     """Apply ``func`` to every item and return the results in input order.
 
@@ -145,7 +167,8 @@ def run_batch(
     items : iterable
         The inputs (file paths, usually).
     workers : int, optional
-        Processes to use; ``1`` runs in this process (no pickling); default: all CPUs.
+        Processes to use; ``1`` runs in this process (no pickling); default: all CPUs, fewer
+        when ``memory_per_item`` says that many would not fit in the free memory.
     scheduler : str, optional
         A Dask scheduler address (``tcp://host:8786``), or ``"local"`` for a
         ``dask.distributed.LocalCluster`` with ``workers`` workers. Needs the ``dask`` extra.
@@ -155,6 +178,11 @@ def run_batch(
         What the progress bar says.
     label : callable
         How an item is named in progress and errors.
+    memory_per_item : float, optional
+        Peak memory of one item, bytes (the caller's estimate, from the largest input's header).
+        The default number of workers is then also bounded by the free memory
+        (:func:`camoptics.core.limits.workers_for_memory`); an explicit ``workers`` that would
+        not fit is kept, with a warning on stderr.
 
     Returns
     -------
@@ -162,9 +190,7 @@ def run_batch(
         One per item, in input order.
     """
     todo: Sequence[T] = list(items)
-    n_workers = default_workers() if workers is None else int(workers)
-    if n_workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers}")
+    n_workers = choose_workers(workers, memory_per_item, len(todo))
     results: list[BatchResult[R] | None] = [None] * len(todo)
 
     with _Progress(len(todo), description, enabled=progress) as bar:
@@ -181,6 +207,32 @@ def run_batch(
         else:
             _run_processes(func, todo, n_workers, done)
     return [r for r in results if r is not None]
+
+
+def choose_workers(workers: int | None, memory_per_item: float | None = None, n_items: int | None = None) -> int:
+    """The number of processes of a batch: ``workers``, or CPUs and free memory permitting.
+
+    Raises
+    ------
+    ValueError
+        ``workers`` is not a positive whole number.
+    """
+    from camoptics.core.limits import available_memory, workers_for_memory
+
+    if workers is not None:
+        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+            raise ValueError(f"--workers: expected a positive whole number of processes, got {workers}")
+        n = int(workers)
+        free = available_memory() if memory_per_item else None
+        if free is not None and memory_per_item and n > 1 and n * memory_per_item > free:
+            print(
+                f"camoptics: warning: {n} workers need about {n * memory_per_item / 2**30:.1f} GiB, "
+                f"{free / 2**30:.1f} GiB are free",
+                file=sys.stderr,
+            )
+        return n
+    n = workers_for_memory(default_workers(), memory_per_item)
+    return n if n_items is None else max(1, min(n, max(n_items, 1)))
 
 
 def _run_processes(
@@ -204,7 +256,7 @@ def _run_processes(
                 nxt = next(it, None)
                 if nxt is None:
                     break
-                pending[pool.submit(_call_in_worker, func, nxt[1])] = nxt[0]
+                pending[pool.submit(_call_in_worker, func, nxt[1], max_pixels())] = nxt[0]
             if not pending:
                 break
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -213,7 +265,7 @@ def _run_processes(
                 try:
                     done(i, *fut.result())
                 except Exception as exc:  # a worker died (e.g. killed by the OOM killer)
-                    done(i, None, _describe(exc))
+                    done(i, None, f"its worker process died ({type(exc).__name__}; out of memory?)")
 
 
 def _run_dask(
@@ -232,14 +284,14 @@ def _run_dask(
         ) from None
     cluster = None
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True)
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
         client = Client(scheduler)
     try:
         futures = {}
         for i, item in enumerate(todo):
-            futures[client.submit(_call_in_worker, func, item, pure=False)] = i
+            futures[client.submit(_call_in_worker, func, item, max_pixels(), pure=False)] = i
         for fut in as_completed(futures):
             i = futures[fut]
             try:

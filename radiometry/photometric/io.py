@@ -165,6 +165,8 @@ def read_mask(
         Expected size; a mismatch raises ``ValueError``.
     """
     m = read_image(path)
+    if m.dtype.kind == "f" and not np.all(np.isfinite(m)):
+        raise ValueError(f"{path}: expected a mask image of finite values, got NaN or infinite pixels")
     if m.ndim == 3:
         m = m[..., :3].max(axis=2)
     mask = np.asarray(m) > 0
@@ -196,7 +198,9 @@ def read_normal_map(path: str | os.PathLike[str]) -> NDArray[np.float32]:
             raise ValueError(f"{p}: expected a variable of shape (H, W, 3), got {sorted(data)}")
         n = np.asarray(arrays[0], dtype=np.float32)
     elif suf == ".npy":
-        n = np.asarray(np.load(p), dtype=np.float32)
+        from camoptics.core.io import read_npy
+
+        n = np.asarray(read_npy(p, what="a normal map (H, W, 3)"), dtype=np.float32)
     else:
         img = read_image(p)
         if img.ndim != 3 or img.shape[2] < 3:
@@ -207,14 +211,21 @@ def read_normal_map(path: str | os.PathLike[str]) -> NDArray[np.float32]:
         n = np.where(length > 0.5, n / np.maximum(length, 1e-12), 0).astype(np.float32)
     if n.ndim != 3 or n.shape[2] != 3:
         raise ValueError(f"{p}: expected a normal map of shape (H, W, 3), got {n.shape}")
-    return np.nan_to_num(n, nan=0.0)
+    n = np.nan_to_num(n, nan=0.0, posinf=np.inf, neginf=np.inf)  # NaN: no normal there (DiLiGenT)
+    length = np.linalg.norm(n, axis=2)
+    unit = np.abs(length - 1) < 0.05
+    if not np.all(unit | (length == 0)) or not unit.any():
+        raise ValueError(
+            f"{p}: expected unit normals (or 0 / NaN where there is none), got "
+            + ("none" if not unit.any() else f"{int((~unit & (length != 0)).sum())} vectors of other lengths")
+        )
+    return n
 
 
 def _read_matrix(path: Path, cols: int) -> NDArray[np.float64]:
-    try:
-        a = np.loadtxt(path, ndmin=2)
-    except ValueError as exc:
-        raise ValueError(f"{path}: expected rows of {cols} numbers, got {exc}") from None
+    from camoptics.core.io import read_table
+
+    a = read_table(path, what=f"rows of {cols} numbers")
     if a.shape[1] != cols and a.shape[0] == cols:
         a = a.T  # PSBox stores 3 x K
     if a.shape[1] != cols:
@@ -260,7 +271,9 @@ def read_diligent(folder: str | os.PathLike[str], *, workers: int = 2) -> Photom
         )
     intensities = None
     if (root / "light_intensities.txt").is_file():
-        intensities = np.loadtxt(root / "light_intensities.txt", ndmin=2)
+        from camoptics.core.io import read_table
+
+        intensities = read_table(root / "light_intensities.txt", what="light intensities (K or K x 3)")
         if intensities.shape[0] != len(names):
             raise ValueError(
                 f"{root}: light_intensities.txt has {intensities.shape[0]} rows, "
