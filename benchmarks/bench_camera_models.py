@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import print_rows, row, timed
+from benchmarks.common import paired, paired_row, print_rows, row, timed
 
 
 def _left_camera(scale: float = 1.0) -> Any:
@@ -29,13 +29,15 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     """Rows: unprojection of every pixel, and undistorting a batch of images."""
     import cv2
 
+    from camoptics.calibration.distortion import have_extension
+
     rows = []
     cam = _left_camera()
     xs, ys = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
     px = np.stack([xs, ys], -1).reshape(-1, 2)
 
-    t_ours, rays = timed(lambda: cam.unproject(px), repeat=3)
-    err_ours = np.nanmax(np.abs(cam.project(rays) - px))
+    def ours() -> Any:
+        return cam.unproject(px)
 
     def cv_default() -> Any:
         return cv2.undistortPoints(px.reshape(-1, 1, 2), cam.K, cam.dist).reshape(-1, 2)
@@ -46,20 +48,22 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
             px.reshape(-1, 1, 2), cam.K, cam.dist, None, None, criteria=crit
         ).reshape(-1, 2)
 
+    kernel = "C kernel" if have_extension() else "numpy fallback (no C kernel built)"
     for name, fn in (
         ("cv2.undistortPoints (default)", cv_default),
         ("cv2.undistortPoints (criteria 100 it, 1e-12)", cv_iter),
     ):
-        t_cv, xy = timed(fn, repeat=3)
+        p = paired(ours, fn, pairs=5 if quick else 15)
+        err_ours = np.nanmax(np.abs(cam.project(p.ours_result) - px))
+        xy = p.baseline_result
         back = cam.project(np.column_stack([xy, np.ones(len(xy))]))
         err_cv = np.abs(back - px).max()
         rows.append(
-            row(
+            paired_row(
                 "unproject",
-                "640x480 every pixel, opencv5",
-                t_ours,
+                f"640x480 every pixel, opencv5, {kernel}",
+                p,
                 name,
-                t_cv,
                 f"round trip {err_ours:.1e} px",
                 f"round trip {err_cv:.1e} px",
             )

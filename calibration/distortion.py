@@ -28,7 +28,9 @@ References
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,7 +41,10 @@ __all__ = [
     "coefficient_names",
     "distort",
     "distorted_to_rays",
+    "have_extension",
     "lens_model_for_count",
+    "pixels_to_distorted",
+    "pixels_to_rays",
     "rays_to_distorted",
     "tilt_matrix",
     "undistort",
@@ -76,6 +81,14 @@ _FISHEYE_NAMES = ("k1", "k2", "k3", "k4")
 
 _NEWTON_MAX_ITER = 50
 _NEWTON_TOL = 1e-15  # on the residual in normalised units (1e-15 * f ~ 1e-12 px)
+_FINAL_TOL = 1e-12  # the residual a converged point must reach (relative to max(1, |q|))
+_MAX_HALVINGS = 8  # step halvings per Newton step where the residual grew
+_USE_EXTENSION = True  # False: the numpy fallback (the tests compare the two)
+_THREAD_MIN = 1 << 15  # points per thread below which the C kernel runs on one thread
+# Points per block of the numpy path of pixels_to_rays: a block's temporaries (1 MB each) are
+# reused from malloc's heap, where 2.5-MB ones for 640x480 at once were fresh pages every call
+# (9 of 17 ms went to pixels to coordinates and the valid-region test at once).
+_NUMPY_BLOCK = 1 << 17
 
 
 def coefficient_names(lens_model: str) -> tuple[str, ...]:
@@ -337,6 +350,13 @@ def distorted_to_rays(
     [3]_ plus OpenCV's rational and thin-prism terms), starting at ``q`` and halving steps that
     increase the residual. The sensor tilt is undone first by its exact inverse homography. The
     fisheye inverse solves the scalar ``theta_d(theta) = |q|`` of Kannala-Brandt [2]_ eq. (6).
+
+    With the optional C kernel (``camoptics.calibration._distc``, see :func:`have_extension`)
+    the pinhole inverse of 256 points or more starts instead from a bilinear interpolation of
+    exact solutions on a coarse grid (one node per 32 points) and takes two Newton steps; a
+    point that has not converged then is solved from ``q`` as above. Inside the valid region
+    the map is one-to-one, so both reach the same root (the tests compare the rays to 1e-14 and
+    the flags exactly). Large inputs run in blocks on one thread per CPU (the GIL is released).
     """
     q = _last2(xy_distorted, "distorted normalised points")
     d = _check_dist(dist, lens_model)
@@ -363,26 +383,198 @@ def undistort(xy_distorted: ArrayLike, dist: ArrayLike, lens_model: str) -> NDAr
         return rays[..., :2] / z[..., None]
 
 
+def pixels_to_distorted(pixels: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
+    """Distorted normalised coordinates ``K^-1 @ (u, v, 1)`` of pixels.
+
+    Parameters
+    ----------
+    pixels : array_like, shape (..., 2)
+        Pixel coordinates ``(u, v)``, top-left pixel centre at (0, 0).
+    K : array_like, shape (3, 3)
+        Camera matrix ``[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`` (pixels).
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        The coordinates :func:`distorted_to_rays` takes.
+    """
+    p = _last2(pixels, "pixels")
+    Km = np.asarray(K, dtype=np.float64)
+    y = (p[..., 1] - Km[1, 2]) / Km[1, 1]
+    x = (p[..., 0] - Km[0, 2] - Km[0, 1] * y) / Km[0, 0]
+    return np.stack([x, y], axis=-1)
+
+
+def pixels_to_rays(
+    pixels: ArrayLike,
+    K: ArrayLike,
+    dist: ArrayLike,
+    lens_model: str,
+    *,
+    max_angle: float | None = None,
+    valid: ValidAngles | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Unit rays for pixels: :func:`pixels_to_distorted`, :func:`distorted_to_rays` and, with
+    ``valid``, the valid-region test, in one pass.
+
+    Parameters
+    ----------
+    pixels : array_like, shape (..., 2)
+        Pixel coordinates ``(u, v)``.
+    K : array_like, shape (3, 3)
+        Camera matrix (pixels), as in :func:`pixels_to_distorted`.
+    dist, lens_model, max_angle
+        As in :func:`distorted_to_rays`.
+    valid : ValidAngles, optional
+        The valid region (:func:`valid_field_angles`); pixels outside it get NaN rays.
+
+    Returns
+    -------
+    rays : ndarray, shape (..., 3)
+        Unit direction vectors; NaN where the flag is False.
+    ok : ndarray of bool, shape (...)
+        Converged (as in :func:`distorted_to_rays`) and inside ``valid``.
+
+    Notes
+    -----
+    With the C kernel, a pinhole model without sensor tilt is done point by point in C (the
+    camera matrix and the polar boundary test included), so no array of the size of the input
+    is made besides the result: 640x480 pixels take about 11 ms of CPU against 23 ms for the same
+    steps through numpy temporaries (measured on this project's machine). Otherwise the steps
+    run in numpy in blocks of :data:`_NUMPY_BLOCK` points.
+    """
+    p = _last2(pixels, "pixels")
+    d = _check_dist(dist, lens_model)
+    shape = p.shape[:-1]
+    flat = p.reshape(-1, 2)
+    Km = np.asarray(K, dtype=np.float64)
+    if Km.shape != (3, 3):
+        raise ValueError(f"the camera matrix must be 3x3, got shape {Km.shape}")
+    ext = _extension()
+    if lens_model != "fisheye":
+        full = _full_pinhole(d)
+        tilted = lens_model == "opencv14" and (full[12] != 0.0 or full[13] != 0.0)
+        if ext is not None and not tilted:
+            kin = np.array([Km[0, 0], Km[0, 1], Km[0, 2], Km[1, 1], Km[1, 2]])
+            boundary = None if valid is None else np.concatenate(valid._polar_table())
+            rays, ok = _rt_inverse_c(ext, flat, full, _r_max(max_angle), kin, boundary)
+            return rays.reshape(*shape, 3), ok.reshape(shape)
+    n = flat.shape[0]
+    rays = np.empty((n, 3))
+    ok = np.empty(n, dtype=np.bool_)
+    for s in range(0, n, _NUMPY_BLOCK):
+        q = pixels_to_distorted(flat[s : s + _NUMPY_BLOCK], Km)
+        r, o = distorted_to_rays(q, d, lens_model, max_angle=max_angle)
+        if valid is not None:
+            o &= valid.contains(q)
+            r[~o] = np.nan
+        rays[s : s + _NUMPY_BLOCK], ok[s : s + _NUMPY_BLOCK] = r, o
+    return rays.reshape(*shape, 3), ok.reshape(shape)
+
+
 def _pinhole_inverse(
     q: NDArray[np.float64], d: NDArray[np.float64], lens_model: str, max_angle: float | None
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     full = _full_pinhole(d)
-    target = q.copy()
+    target = q
     if lens_model == "opencv14" and (full[12] != 0.0 or full[13] != 0.0):
         target = _apply_h(np.linalg.inv(tilt_matrix(full[12], full[13])), target)
+    r_max = _r_max(max_angle)
+    ext = _extension()
+    if ext is None:
+        return _pinhole_inverse_numpy(target, full, r_max)
+    return _rt_inverse_c(ext, target, full, r_max)
+
+
+def _r_max(max_angle: float | None) -> float:
+    """The largest ``|(x, y)|`` of a pinhole solution within ``max_angle``."""
+    return np.inf if max_angle is None else float(np.tan(min(max_angle, np.pi / 2 - 1e-9)))
+
+
+def _extension() -> Any | None:
+    """The compiled kernel ``camoptics.calibration._distc``, or ``None`` (not built, or disabled
+    by :data:`_USE_EXTENSION`)."""
+    if not _USE_EXTENSION:
+        return None
+    try:
+        from camoptics.calibration import _distc
+    except ImportError:
+        return None
+    return _distc
+
+
+def have_extension() -> bool:
+    """Whether the pinhole inverse runs in the C kernel ``camoptics.calibration._distc`` (it was
+    built at install); without it the same iteration runs in numpy, 5-10x slower."""
+    return _extension() is not None
+
+
+def _threads(n: int) -> int:
+    """Threads for ``n`` points: one per CPU, at most one per :data:`_THREAD_MIN` points, and one
+    inside a batch worker (the batch already runs one process per CPU)."""
+    from camoptics.core.batch import default_workers, in_worker
+
+    if in_worker():
+        return 1
+    return max(1, min(default_workers(), n // _THREAD_MIN))
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}  # by thread count, created on first use
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    if workers not in _POOLS:
+        _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camoptics-distc")
+    return _POOLS[workers]
+
+
+def _rt_inverse_c(
+    ext: Any,
+    points: NDArray[np.float64],
+    full: NDArray[np.float64],
+    r_max: float,
+    kin: NDArray[np.float64] | None = None,
+    boundary: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The C kernel on ``points`` (distorted normalised, or pixels with ``kin``), in blocks on
+    threads when they are many; rays are NaN where the flag is False."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    coeffs = np.ascontiguousarray(full[:12])
+    n = points.shape[0]
+    rays = np.empty((n, 3))
+    ok = np.empty(n, dtype=np.bool_)
+    workers = _threads(n)
+    if workers == 1:
+        ext.rt_inverse(points, coeffs, r_max, rays, ok, True, kin, boundary)
+        return rays, ok
+    # Several blocks a thread, taken in turn: a thread the machine's load holds back takes fewer.
+    bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
+
+    def part(i: int) -> None:
+        s, e = bounds[i], bounds[i + 1]
+        ext.rt_inverse(points[s:e], coeffs, r_max, rays[s:e], ok[s:e], True, kin, boundary)
+
+    list(_pool(workers).map(part, range(len(bounds) - 1)))
+    return rays, ok
+
+
+def _pinhole_inverse_numpy(
+    target: NDArray[np.float64], full: NDArray[np.float64], r_max: float
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Newton with backtracking on the active points, vectorised (the C kernel's fallback)."""
     tx, ty = target[:, 0], target[:, 1]
     finite = np.isfinite(tx) & np.isfinite(ty)
     x = np.where(finite, tx, 0.0)
     y = np.where(finite, ty, 0.0)
-    tol = _NEWTON_TOL * np.maximum(1.0, np.hypot(x, y))
-    r_max = np.inf if max_angle is None else float(np.tan(min(max_angle, np.pi / 2 - 1e-9)))
+    # Squared norms throughout (no hypot: the C kernel's arithmetic, and cheaper).
+    tol2 = _NEWTON_TOL**2 * np.maximum(1.0, x * x + y * y)
     # Newton with backtracking; one Jacobian evaluation per iteration, on the active points only.
     idx = np.flatnonzero(finite)
     fx, fy, j00, j01, j10, j11, _ = _rt_map(x[idx], y[idx], full, jac=True)
     ex, ey = fx - tx[idx], fy - ty[idx]
-    err = np.hypot(ex, ey)
+    err = ex * ex + ey * ey
     for _ in range(_NEWTON_MAX_ITER):
-        act = err > tol[idx]
+        act = err > tol2[idx]
         if not np.all(act):
             idx, ex, ey, err = idx[act], ex[act], ey[act], err[act]
             j00, j01, j10, j11 = j00[act], j01[act], j10[act], j11[act]
@@ -396,10 +588,10 @@ def _pinhole_inverse(
         nx, ny = xi - sx, yi - sy
         fx, fy, j00, j01, j10, j11, _ = _rt_map(nx, ny, full, jac=True)
         nex, ney = fx - tx[idx], fy - ty[idx]
-        nerr = np.hypot(nex, ney)
+        nerr = nex * nex + ney * ney
         worse = ~(nerr < err)
         step = 1.0
-        for _h in range(8):  # halve the step where the residual grew (stay on the near branch)
+        for _h in range(_MAX_HALVINGS):  # halve the step where the residual grew (stay on the near branch)
             if not np.any(worse):
                 break
             step *= 0.5
@@ -407,7 +599,7 @@ def _pinhole_inverse(
             wx, wy = xi[w] - step * sx[w], yi[w] - step * sy[w]
             gx, gy, g00, g01, g10, g11, _ = _rt_map(wx, wy, full, jac=True)
             gex, gey = gx - tx[idx[w]], gy - ty[idx[w]]
-            gerr = np.hypot(gex, gey)
+            gerr = gex * gex + gey * gey
             better = gerr < err[w]
             nx[w], ny[w], nex[w], ney[w], nerr[w] = wx, wy, gex, gey, gerr
             j00[w], j01[w], j10[w], j11[w] = g00, g01, g10, g11
@@ -416,9 +608,9 @@ def _pinhole_inverse(
         ex, ey, err = nex, ney, nerr
     # Final check on everything (points that hit the iteration cap are not converged).
     fx, fy = _rt_map(x, y, full)
-    res = np.hypot(fx - tx, fy - ty)
-    ok = finite & (res <= 1e-12 * np.maximum(1.0, np.hypot(tx, ty)))
-    ok &= np.hypot(x, y) <= r_max
+    rx, ry = fx - tx, fy - ty
+    ok = finite & (rx * rx + ry * ry <= _FINAL_TOL**2 * np.maximum(1.0, tx * tx + ty * ty))
+    ok &= x * x + y * y <= r_max * r_max
     norm = np.sqrt(x * x + y * y + 1.0)
     rays = np.stack([x / norm, y / norm, 1.0 / norm], axis=-1)
     return rays, ok
@@ -489,20 +681,33 @@ class ValidAngles:
     folded: NDArray[np.bool_]
     search_limit: float
 
-    def contains(self, xy_distorted: ArrayLike) -> NDArray[np.bool_]:
-        """True for distorted normalised points strictly inside the boundary curve (polar test)."""
-        q = _last2(xy_distorted, "distorted normalised points")
+    def _polar_table(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The boundary in polar form, sorted by azimuth and wrapped by one point each side."""
         psi_b = np.arctan2(self.boundary[:, 1], self.boundary[:, 0])
         rho_b = np.hypot(self.boundary[:, 0], self.boundary[:, 1])
         order = np.argsort(psi_b)
         psi_b, rho_b = psi_b[order], rho_b[order]
         psi_ext = np.concatenate([psi_b[-1:] - 2 * np.pi, psi_b, psi_b[:1] + 2 * np.pi])
         rho_ext = np.concatenate([rho_b[-1:], rho_b, rho_b[:1]])
-        psi = np.arctan2(q[..., 1], q[..., 0])
-        rho = np.hypot(q[..., 0], q[..., 1])
-        limit = np.interp(psi, psi_ext, rho_ext)
+        return psi_ext, rho_ext
+
+    def contains(self, xy_distorted: ArrayLike) -> NDArray[np.bool_]:
+        """True for distorted normalised points strictly inside the boundary curve (polar test)."""
+        q = _last2(xy_distorted, "distorted normalised points")
+        psi_ext, rho_ext = self._polar_table()
+        rho_b = rho_ext[1:-1]
+        # The interpolated limit is never below the smallest boundary radius: points inside that
+        # circle are inside without the polar test (all of them when the map never folds).
+        x, y = q[..., 0], q[..., 1]
+        rho2 = x * x + y * y
+        r_in = float(np.min(rho_b))
         with np.errstate(invalid="ignore"):
-            return rho < limit
+            out = rho2 < r_in * r_in
+            rest = ~out & np.isfinite(rho2)
+            if np.any(rest):
+                xr, yr = x[rest], y[rest]
+                out[rest] = np.hypot(xr, yr) < np.interp(np.arctan2(yr, xr), psi_ext, rho_ext)
+        return out
 
 
 def valid_field_angles(

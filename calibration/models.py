@@ -38,7 +38,7 @@ __all__ = [
     "require_valid_region",
 ]
 
-_CHUNK = 1 << 20  # points per block in unproject / masks (bounds memory on 24-Mpx images)
+_CHUNK = 1 << 20  # points per block in masks and ray angles (bounds memory on 24-Mpx images)
 
 
 class InvalidDistortionError(ValueError):
@@ -316,24 +316,20 @@ class CameraModel:
         ``p`` to ~1e-9 px inside the valid region, where ``cv2.undistortPoints``' fixed
         iteration count leaves errors of 1e-3 px or more near the image corners.
         """
-        q = self._pixels_to_normalised(pixels)
         if not self.is_fisheye and not np.any(self.dist):
             # distortion-free pinhole: the ray is (x, y, 1) normalised, no iteration needed
+            q = self._pixels_to_normalised(pixels)
             ray = np.concatenate([q, np.ones((*q.shape[:-1], 1))], axis=-1)
             return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
-        shape = q.shape[:-1]
-        flat = q.reshape(-1, 2)
-        out = np.empty((flat.shape[0], 3))
-        theta_max = float(np.max(self._valid_angles.theta_max))
-        for s in range(0, flat.shape[0], _CHUNK):
-            blk = flat[s : s + _CHUNK]
-            rays, _ok = _dist.distorted_to_rays(
-                blk, self.dist, self.lens_model, max_angle=theta_max
-            )
-            inside = self._valid_angles.contains(blk)
-            rays[~inside] = np.nan
-            out[s : s + _CHUNK] = rays
-        return out.reshape(*shape, 3)
+        rays, _ok = _dist.pixels_to_rays(
+            pixels,
+            self.K,
+            self.dist,
+            self.lens_model,
+            max_angle=float(np.max(self._valid_angles.theta_max)),
+            valid=self._valid_angles,
+        )
+        return rays
 
     def pixels_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Undistorted normalised coordinates ``(x/z, y/z)`` of pixels (``cv2.undistortPoints``
@@ -350,13 +346,7 @@ class CameraModel:
         return np.stack([u, v], axis=-1)
 
     def _pixels_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
-        p = np.asarray(pixels, dtype=np.float64)
-        if p.ndim == 0 or p.shape[-1] != 2:
-            raise ValueError(f"pixels must have shape (..., 2), got {p.shape}")
-        K = self.K
-        y = (p[..., 1] - K[1, 2]) / K[1, 1]
-        x = (p[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-        return np.stack([x, y], axis=-1)
+        return _dist.pixels_to_distorted(pixels, self.K)
 
     # ----------------------------------------------------------------------------------------
     # Valid region
