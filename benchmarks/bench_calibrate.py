@@ -15,12 +15,36 @@ Both pipelines have to decode every image, and that decode is most of the baseli
 75 % for PNG, 40-60 % for JPEG at 24 MP). Our time cannot fall below our decode time / CPUs, so
 each row also prints the ceiling ``CPUs x baseline / our decode`` that this machine allows.
 
+Each row runs the pair interleaved (:func:`benchmarks.common.paired`, 3 pairs) and prints the
+median ratio with its spread, and the CPU time of each (user + system, our batch workers
+included). Why a single run said 2.15x once and 0.68x another time on grey PNG: Linux shares
+the CPUs fairly between *sessions* (autogroup scheduling, ``kernel.sched_autogroup_enabled =
+1`` here), not between processes, so when other sessions keep both cores busy our two batch
+workers together get one session's share, as much as the single-threaded baseline; the
+parallel speed-up is then gone and the ratio falls to the ratio of CPU times (measured at load
+14: 2 s of CPU in one process took 6.5 s, 2 x 1 s in two workers 6.7 s, the same two workers in
+sessions of their own 3.8 s). On PNG that CPU ratio was about 1.1 (both spent ~230 ms a view in
+libpng and zlib, ~60 ms detecting), and taken at different moments of a changing load one run
+could land anywhere from 0.7x to 2.2x. The fix is less work, not more processes: 8-bit PNGs
+are decoded by :mod:`camoptics.core.png` (libdeflate's inflate, 46 ms, instead of zlib's
+~95-140 ms, and a C unfilter, 50 ms; 110 ms a view against 220 ms for ``cv2.imread``), so our
+CPU time is 0.6 of the baseline's and the ratio stays above 1.5 however loaded the machine
+(CPU seconds are printed in the accuracy columns: their ratio is what a fully loaded machine
+leaves).
+
+Where the time goes (24 MP, per view, CPU): baseline PNG decode 220 ms, findChessboardCorners
++ cornerSubPix 55-95 ms; ours PNG decode 110 ms, the 8x reduced copy (``cv2.resize``
+INTER_AREA) 33 ms, findChessboardCornersSB on it and the adaptive cornerSubPix 20-50 ms. On
+JPEG both decode with libjpeg-turbo (48 ms grey; the tutorial's colour decode + cvtColor
+~150 ms), so on grey JPEG the CPU ratio is near 1 and the wall ratio needs idle cores.
+
 Run: ``python -m benchmarks.bench_calibrate`` (20 views of 6000 x 4000 px) or ``--quick``
 (8 views of 3000 x 2000 px).
 """
 
 from __future__ import annotations
 
+import statistics
 import sys
 import tempfile
 import time
@@ -29,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import print_rows, row
+from benchmarks.common import paired, paired_row, print_rows, row
 
 
 def _camera(w: int, h: int) -> Any:
@@ -173,6 +197,15 @@ def _no_board_row(folder: Path, board: Any, w: int, h: int, cap_s: float) -> dic
     )
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the batch workers, the forked
+    detector calls), user + system."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _compare(
     fmt: str,
     paths: list[Path],
@@ -180,34 +213,52 @@ def _compare(
     board: Any,
     truths: list[np.ndarray],
     tutorial_read: bool = False,
+    pairs: int = 3,
 ) -> dict[str, Any]:
-    """Both pipelines on one set of files: one row."""
+    """Both pipelines on one set of files, interleaved ``pairs`` times: one row."""
     from camoptics.calibration.detect import detect_sources, read_grey
     from camoptics.calibration.intrinsics import calibrate
     from camoptics.core.batch import default_workers
 
     n = len(paths)
     w, h = cam.image_size
-    t0 = time.perf_counter()
-    found_b, res_b, t_decode = _baseline(paths, board, (w, h), tutorial_read)
-    t_base = time.perf_counter() - t0
+    cpu: dict[str, list[float]] = {"ours": [], "baseline": []}
 
-    t0 = time.perf_counter()
-    rep = detect_sources(paths, board, progress=False, cache=False)
-    cal = calibrate(rep.detections, board)
-    t_ours = time.perf_counter() - t0
+    def measured(name: str, fn: Any) -> Any:
+        def run() -> Any:
+            c0 = _cpu_seconds()
+            out = fn()
+            cpu[name].append(_cpu_seconds() - c0)
+            return out
 
-    index = {str(p): i for i, p in enumerate(paths)}
+        return run
+
+    def ours() -> Any:
+        rep = detect_sources(paths, board, progress=False, cache=False)
+        return rep, calibrate(rep.detections, board)
+
+    # The files were just written, so both read them from the page cache: no warm-up pair.
+    p = paired(
+        measured("ours", ours),
+        measured("baseline", lambda: _baseline(paths, board, (w, h), tutorial_read)),
+        pairs=pairs,
+        warmup=False,
+    )
+    rep, cal = p.ours_result
+    found_b, res_b, t_decode = p.baseline_result
+
+    index = {str(q): i for i, q in enumerate(paths)}
     found_o = {index[d.source]: d.image_points for d in rep.detections}
     e_o, e_b = _errors(found_o, truths), _errors(found_b, truths)
     fx_o = abs(cal.model.fx / cam.fx - 1) * 100
     fx_b = abs(res_b[1][0, 0] / cam.fx - 1) * 100 if res_b is not None else float("nan")
     cpus = default_workers()
     t0 = time.perf_counter()
-    for p in paths:  # what our pipeline spends decoding (sequentially, for the ceiling)
-        read_grey(p)
+    for q in paths:  # what our pipeline spends decoding (sequentially, for the ceiling)
+        read_grey(q)
     t_our_decode = time.perf_counter() - t0
-    ceiling = cpus * t_base / t_our_decode if t_our_decode > 0 else float("inf")
+    ceiling = cpus * p.baseline_s / t_our_decode if t_our_decode > 0 else float("inf")
+    cpu_o, cpu_b = statistics.median(cpu["ours"]), statistics.median(cpu["baseline"])
 
     def acc(e: np.ndarray, k: int, fx: float) -> str:
         return (
@@ -215,16 +266,16 @@ def _compare(
             f"fx err {fx:.3f} %"
         )
 
-    return row(
+    return paired_row(
         "calibrate",
         f"{n} views {w}x{h} chessboard 9x6, {fmt}",
-        t_ours,
+        p,
         "OpenCV loop (findChessboardCorners + cornerSubPix 11x11 + calibrateCamera)"
         + (", read as the tutorial (imread, cvtColor)" if tutorial_read else ", IMREAD_GRAYSCALE"),
-        t_base,
-        acc(e_o, len(found_o), fx_o),
+        acc(e_o, len(found_o), fx_o) + f"; CPU {cpu_o:.1f} s (workers included)",
         acc(e_b, len(found_b), fx_b)
-        + f"; decoding is {100 * t_decode / t_base:.0f} % of it, ours "
+        + f"; CPU {cpu_b:.1f} s, {cpu_b / cpu_o:.2f}x ours (the ratio a fully loaded machine leaves)"
+        + f"; decoding is {100 * t_decode / p.baseline_s:.0f} % of it, ours "
         f"{1000 * t_our_decode / n:.0f} ms per view: ceiling on {cpus} CPUs {ceiling:.1f}x",
     )
 
@@ -238,10 +289,11 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         print(
             f"rendered {n} views of {w}x{h} px in {time.perf_counter() - t0:.1f} s", file=sys.stderr
         )
+        pairs = 1 if quick else 3
         rows = [
-            _compare("PNG", paths["png"], cam, board, truths),
-            _compare("grey JPEG q95", paths["jpg"], cam, board, truths),
-            _compare("colour JPEG q95", paths["colour"], cam, board, truths, tutorial_read=True),
+            _compare("PNG", paths["png"], cam, board, truths, pairs=pairs),
+            _compare("grey JPEG q95", paths["jpg"], cam, board, truths, pairs=pairs),
+            _compare("colour JPEG q95", paths["colour"], cam, board, truths, tutorial_read=True, pairs=pairs),
         ]
         rows.append(_no_board_row(Path(tmp), board, w, h, 20.0 if quick else 60.0))
     return rows
