@@ -28,6 +28,7 @@ References
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -533,6 +534,8 @@ def _threads(n: int) -> int:
 
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}  # by thread count, created on first use
+if hasattr(os, "register_at_fork"):  # a forked child has the pools but not their threads
+    os.register_at_fork(after_in_child=_POOLS.clear)
 
 
 def _pool(workers: int) -> ThreadPoolExecutor:

@@ -8,6 +8,8 @@ threads, so its rays may differ from the fallback's by rounding only: 1e-14 on u
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -79,3 +81,27 @@ def test_kernel_checks_its_buffers() -> None:
         _distc.rt_inverse(q, np.zeros(12), np.inf, np.empty((3, 3)), np.empty(4, bool))
     with pytest.raises(ValueError, match="expected n x 2 points"):
         _distc.rt_inverse(q, np.zeros(12), np.inf, np.empty((4, 3)), np.empty(4, bool), True, np.zeros(4))
+
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_forked_child_unprojects_on_its_own_threads(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The parent's thread pool does not survive a fork: the child makes its own (no deadlock)."""
+    monkeypatch.setattr(distortion, "_THREAD_MIN", 1024)
+    cam = CameraModel((640, 480), K_LEFT, D14[:5])
+    px = _pixels()
+    ref = cam.unproject(px)  # the parent's pool now exists
+    pid = os.fork()
+    if pid == 0:  # the child exits 0 only when its rays are the parent's
+        try:
+            os._exit(0 if np.array_equal(cam.unproject(px), ref, equal_nan=True) else 1)
+        except BaseException:
+            os._exit(2)
+    deadline = time.monotonic() + 60
+    while not (status := os.waitpid(pid, os.WNOHANG))[0]:
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            pytest.fail("the forked child hung in unproject")
+        time.sleep(0.05)
+    assert os.WIFEXITED(status[1]) and os.WEXITSTATUS(status[1]) == 0
