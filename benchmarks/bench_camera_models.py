@@ -1,7 +1,26 @@
 """Camera models: exact unprojection vs cv2.undistortPoints, and reused remap tables vs
 cv2.undistort per image.
 
-``python -m benchmarks.bench_camera_models`` prints the table.
+``python -m benchmarks.bench_camera_models`` prints the table. The unprojection rows run ours and
+OpenCV interleaved (:func:`benchmarks.common.paired`, 15 pairs) and print the median ratio with
+its spread.
+
+Where the time of ``CameraModel.unproject`` goes (every pixel of 640x480, OpenCV's left camera,
+CPU time on this project's 2-core machine; ``cv2.undistortPoints`` takes 22 ms with its default
+5 iterations, 140 ms with 100 iterations and eps 1e-12):
+
+- the numpy iteration (the fallback without the C kernel): 156 ms in blocks of 128k points
+  (0.8 s at load 14 in one block: 7 Newton passes of ~40 temporaries of 307k doubles, the
+  2.5-MB ones fresh pages at every call; 9 of 17 ms of the rest went to pixels to normalised
+  coordinates and the valid-region test);
+- the C kernel point by point from the target: 26 ms (3-5 Newton steps a point, mean 3.2, each a
+  dependency chain the CPU cannot overlap across points);
+- the C kernel as it is (``calibration/_distc.c``): guesses bilinear from exact solutions on a
+  coarse grid (one node per 32 points, within 4e-5), two Newton steps for 8 points in lock step
+  (vectorised, AVX2 where the CPU has it), the camera matrix and the valid-region test in the
+  same pass: 10.6 ms on one thread, and blocks on both cores when the machine is idle.
+
+The round trip is unchanged (5.7e-13 px) and the flags are the plain iteration's.
 """
 
 from __future__ import annotations

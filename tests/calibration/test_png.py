@@ -17,7 +17,7 @@ from camoptics.calibration import detect
 from camoptics.core import png
 from tests.conftest import shared_path
 
-pytestmark = pytest.mark.skipif(
+needs_fast = pytest.mark.skipif(
     not png.have_fast_png(), reason="camoptics.core._pngc was not built (no C compiler at install)"
 )
 
@@ -74,6 +74,7 @@ def _opencv(path: Path) -> np.ndarray:
     return img
 
 
+@needs_fast
 def test_every_filter_type_matches_libpng(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     for i, img in enumerate(_images(rng)):
@@ -91,6 +92,7 @@ def test_every_filter_type_matches_libpng(tmp_path: Path) -> None:
             np.testing.assert_array_equal(got, img)
 
 
+@needs_fast
 @pytest.mark.parametrize("level", [0, 1, 6, 9])
 def test_opencv_written_files_read_as_opencv_reads_them(tmp_path: Path, level: int) -> None:
     rng = np.random.default_rng(level)
@@ -107,6 +109,7 @@ def test_opencv_written_files_read_as_opencv_reads_them(tmp_path: Path, level: i
         np.testing.assert_array_equal(detect.read_grey(p), detect._to_grey_u8(_opencv(p)))
 
 
+@needs_fast
 def test_what_it_does_not_handle_is_left_to_opencv(tmp_path: Path) -> None:
     img = np.arange(60, dtype=np.uint8).reshape(6, 10)
     sixteen = tmp_path / "sixteen.png"
@@ -135,6 +138,7 @@ def test_what_it_does_not_handle_is_left_to_opencv(tmp_path: Path) -> None:
         detect.read_grey(truncated)
 
 
+@needs_fast
 def test_a_line_with_an_unknown_filter_type_is_declined(tmp_path: Path) -> None:
     img = np.arange(60, dtype=np.uint8).reshape(6, 10)
     lines = np.hstack([np.array([[0], [1], [7], [0], [0], [0]]), img]).astype(np.uint8)
@@ -145,6 +149,7 @@ def test_a_line_with_an_unknown_filter_type_is_declined(tmp_path: Path) -> None:
     assert png.read_png_u8(p) is None
 
 
+@needs_fast
 @pytest.mark.shared_data
 def test_real_pngs_of_the_shared_data() -> None:
     files = sorted(shared_path("photometric").rglob("*.png"))[:40]
@@ -160,3 +165,12 @@ def test_real_pngs_of_the_shared_data() -> None:
         np.testing.assert_array_equal(got, want, err_msg=str(p))
         decoded += 1
     assert decoded > 0
+
+
+def test_without_the_extension_opencv_decodes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    img = (np.add.outer(np.arange(30), np.arange(40)) % 256).astype(np.uint8)
+    p = tmp_path / "grey.png"
+    cv2.imwrite(str(p), img)
+    monkeypatch.setattr(png, "_extension", lambda: None)
+    assert not png.have_fast_png() and png.read_png_u8(p) is None
+    np.testing.assert_array_equal(detect.read_grey(p), img)
