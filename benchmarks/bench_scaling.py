@@ -23,9 +23,9 @@ Sweeps, each on rendered data made here (so nothing is read from ``../shared/dat
 
 Each point is one run of each, alternating which goes first; the growth exponent ``a`` of
 ``time ~ work^a`` (least squares on the log-log points) is printed per series. A point whose
-time, extrapolated from the previous one as ``t (work ratio)^1.5``, would exceed
-:data:`POINT_CAP_S` is skipped (said in the table), so the whole run stays within 15 minutes on
-this project's loaded 2-core machine.
+time, extrapolated from the series' previous points (:class:`_Guard`), would exceed
+:data:`POINT_CAP_S` or end the run after :data:`RUN_BUDGET_S` is skipped (said in the table), so
+the whole run stays within 15 minutes on this project's loaded 2-core machine.
 
 Peak memory: the largest increase, over the memory before the call, of the proportional set size
 (PSS: shared pages divided among the processes sharing them, so forked workers are not counted
@@ -37,23 +37,25 @@ missed). Batches hold one image per worker, so their peak must not grow with the
 Plots: ``docs/scaling_time.png`` and ``docs/scaling_memory.png`` (log-log, matplotlib's Agg
 backend), written by this tool (``--plots DIR`` elsewhere, ``--no-plots`` none).
 
-Where the time goes (profiles of the first full run, 2026-12-17, load 10-14 on 2 cores; the
-README shows the numbers of the committed plots):
+Where the time goes (the run of the committed plots, 2026-12-17, load 6-14 on 2 cores, and
+profiles of single cases):
 
-- calibrate at 1 MP: ours 0.11-0.17x. ``cv2.findChessboardCornersSB``, our first detector,
+- calibrate at 1 MP: ours 0.13-0.15x. ``cv2.findChessboardCornersSB``, our first detector,
   costs ~110 ms of CPU on a 1224 x 816 view (images up to ``max_side_px`` = 1280 get no reduced
   copy), where the baseline's classic detector takes 3-5 ms on these clean renders; a copy
   reduced 2x would bring SB to ~40 ms. From 6 MP up the reduced copy and the faster PNG decode
-  win: 1.7x at 24 MP, 3.5x at 48 MP, and our time grows as MP^0.2 against the baseline's MP^1.1.
-- rig: ``calibrate_rig`` 0.14-0.23x ``cv2.calibrateMultiview`` at 2-8 cameras, both growing as
-  cameras^1.4-1.5 (being worked on in the rig's own issue).
-- correct: the batch's peak memory is flat in the batch size (26 MB in one process, ~70 MB with
-  2 workers, one image each), and so is the time per file; 2 workers gain little because each
-  output is written atomically with an fsync (~25 of the ~85 ms a file go to ``fsync`` and the
-  rename) and the disk serialises them; the plain loop does not fsync.
-- photometric least squares grows as lights^1.5 above 8 lights (1.2 s at 32 lights against 35 ms
-  for one pinv product) and integrate's sparse ``lsq`` as pixels^1.85 (66 s and 1.1 GB at 1 MP):
-  both in the photometric issue's hands.
+  win: 1.8x at 24 MP, 2.1x at 48 MP, and our time grows as MP^0.25 against the baseline's
+  MP^1.10. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
+- rig: ``calibrate_rig`` 0.19-0.38x ``cv2.calibrateMultiview`` at 2-8 cameras, growing as
+  cameras^1.48 against 0.98 (being worked on in the rig's own issue).
+- correct: the batch's peak memory is flat in the batch size (26 MB in one process, 67-69 MB
+  with 2 workers, one image each), and so is the time per file; 2 workers gain little because
+  each output is written atomically with an fsync (~25 of the ~85 ms a file go to ``fsync`` and
+  the rename, cProfile of ``correct_file``) and the disk serialises them; the plain loop does
+  not fsync.
+- photometric least squares grows as lights^1.47 (2 s at 32-96 lights against 45-90 ms for one
+  pinv product) and integrate's sparse ``lsq`` as pixels^1.3-1.8 (42-66 s and 1.1 GB at 1 MP;
+  4 MP is skipped): both in the photometric issue's hands.
 """
 
 from __future__ import annotations
@@ -74,8 +76,10 @@ from typing import Any
 
 import numpy as np
 
-#: Skip a point whose extrapolated time exceeds this (seconds).
-POINT_CAP_S = 60.0
+#: Skip a point whose extrapolated time exceeds this (seconds) ...
+POINT_CAP_S = 150.0
+#: ... or would end the whole run after this many seconds (the issue allows 15 minutes).
+RUN_BUDGET_S = 780.0
 
 
 @dataclass(frozen=True)
@@ -246,21 +250,37 @@ def measure(fn: Callable[[], Any]) -> tuple[float, float, Any]:
 
 
 class _Guard:
-    """Skips a series' next point when its extrapolated time exceeds the cap."""
+    """Skips a series' next point when its extrapolated time exceeds the cap.
 
-    def __init__(self, cap_s: float) -> None:
+    The extrapolation is ``t (work ratio)^a`` with ``a`` the growth between the series' last two
+    points (at least 1, at most 2), or 1.5 after its first point.
+    """
+
+    def __init__(self, cap_s: float, budget_s: float = RUN_BUDGET_S) -> None:
         self.cap_s = cap_s
-        self.last: dict[str, tuple[float, float]] = {}
+        self.end = time.perf_counter() + budget_s
+        self.last: dict[str, list[tuple[float, float]]] = {}
+
+    def predict(self, series: str, work: float) -> float:
+        pts = self.last.get(series, [])
+        if not pts:
+            return 0.0
+        w0, t0 = pts[-1]
+        a = 1.5
+        if len(pts) >= 2 and pts[-2][0] != w0 and pts[-2][1] > 0 and t0 > 0:
+            a = min(2.0, max(1.0, math.log(t0 / pts[-2][1]) / math.log(w0 / pts[-2][0])))
+        return t0 * (work / w0) ** a
 
     def skip(self, series: str, work: float) -> str:
-        if series not in self.last:
-            return ""
-        w0, t0 = self.last[series]
-        predicted = t0 * (work / w0) ** 1.5
-        return f"skipped: predicted {predicted:.0f} s > {self.cap_s:g} s" if predicted > self.cap_s else ""
+        predicted = self.predict(series, work)
+        if predicted > self.cap_s:
+            return f"skipped: predicted {predicted:.0f} s > {self.cap_s:g} s"
+        if time.perf_counter() + predicted > self.end:
+            return f"skipped: predicted {predicted:.0f} s, beyond the run's {RUN_BUDGET_S:g} s"
+        return ""
 
     def record(self, series: str, work: float, seconds: float) -> None:
-        self.last[series] = (work, seconds)
+        self.last.setdefault(series, []).append((work, seconds))
 
 
 def _pair(sweep: str, work: float, label: str, runs: Sequence[tuple[str, Callable[[], Any]]], guard: _Guard,
@@ -704,8 +724,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["POINT_CAP_S", "PeakMemory", "Point", "Sizes", "exponents", "main", "measure", "plot", "print_table",
-           "run", "tiny"]  # fmt: skip
+__all__ = ["POINT_CAP_S", "RUN_BUDGET_S", "PeakMemory", "Point", "Sizes", "exponents", "main", "measure", "plot",
+           "print_table", "run", "tiny"]  # fmt: skip
 
 if __name__ == "__main__":
     raise SystemExit(main())

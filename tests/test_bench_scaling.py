@@ -50,5 +50,7 @@ def test_guard_skips_points_predicted_beyond_the_cap():
     g.record("s", 1.0, 2.0)
     assert g.skip("s", 2.0) == ""  # 2 * 2^1.5 = 5.7 s
     assert "skipped" in g.skip("s", 4.0)  # 2 * 4^1.5 = 16 s
+    g.record("s", 2.0, 4.0)  # linear so far: 4 * 2 = 8 s is allowed
+    assert g.skip("s", 4.0) == "" and math.isclose(g.predict("s", 4.0), 8.0)
     assert math.isclose(bench_scaling.exponents(
         [bench_scaling.Point("x", w, "", "ours", 3.0 * w**2, 0.0) for w in (1.0, 2.0, 4.0)])[("x", "ours")], 2.0)
