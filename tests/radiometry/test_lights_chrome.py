@@ -13,7 +13,8 @@ from camoptics.radiometry.photometric.lights import (
     reflect_view,
     write_lights,
 )
-from camoptics.radiometry.photometric.stereo import sample_lights, sphere_normals
+from camoptics.radiometry.photometric.lookup import sphere_normals
+from camoptics.radiometry.photometric.sample import sample_lights
 from tests.conftest import shared_path
 
 
