@@ -16,13 +16,14 @@ Sweeps, each on rendered data made here (so nothing is read from ``../shared/dat
   the loop a user writes (tifffile, divide by the flat, ``cv2.undistort``, tifffile).
 - **photometric stereo vs pixels** (0.25, 1, 4 MP, 8 lights) **and lights** (8, 32, 96 at
   0.25 MP): :func:`camoptics.radiometry.photometric.render.render` of a sphere, then
-  ``photometric_stereo`` (least squares) against one numpy product with the lights'
-  pseudo-inverse.
+  ``photometric_stereo`` (least squares, and the default robust estimator) against one numpy
+  product with the lights' pseudo-inverse.
 - **integrate vs pixels** (0.25, 1, 4 MP sphere normal maps): ``integrate_normals`` (its
   default ``lsq`` and ``dct``) against a plain numpy Frankot-Chellappa FFT.
 
-Each point is one run of each, alternating which goes first; the growth exponent ``a`` of
-``time ~ work^a`` (least squares on the log-log points) is printed per series. A point whose
+Each point is one run of each (the fastest of three below :data:`REPEATS_BELOW_S`), alternating
+which goes first; the growth exponent ``a`` of ``time ~ work^a`` (least squares on the log-log
+points) is printed per series. A point whose
 time, extrapolated from the series' previous points (:class:`_Guard`), would exceed
 :data:`POINT_CAP_S` or end the run after :data:`RUN_BUDGET_S` is skipped (said in the table), so
 the whole run stays within 15 minutes on this project's loaded 2-core machine.
@@ -37,25 +38,24 @@ missed). Batches hold one image per worker, so their peak must not grow with the
 Plots: ``docs/scaling_time.png`` and ``docs/scaling_memory.png`` (log-log, matplotlib's Agg
 backend), written by this tool (``--plots DIR`` elsewhere, ``--no-plots`` none).
 
-Where the time goes (the run of the committed plots, 2026-12-17, load 6-14 on 2 cores, and
+Where the time goes (the run of the committed plots, 2026-12-17, load 4-10 on 2 cores, and
 profiles of single cases):
 
-- calibrate at 1 MP: ours 0.13-0.15x. ``cv2.findChessboardCornersSB``, our first detector,
+- calibrate at 1 MP: ours 0.09-0.14x. ``cv2.findChessboardCornersSB``, our first detector,
   costs ~110 ms of CPU on a 1224 x 816 view (images up to ``max_side_px`` = 1280 get no reduced
   copy), where the baseline's classic detector takes 3-5 ms on these clean renders; a copy
-  reduced 2x would bring SB to ~40 ms. From 6 MP up the reduced copy and the faster PNG decode
-  win: 1.8x at 24 MP, 2.1x at 48 MP, and our time grows as MP^0.25 against the baseline's
-  MP^1.10. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
-- rig: ``calibrate_rig`` 0.19-0.38x ``cv2.calibrateMultiview`` at 2-8 cameras, growing as
-  cameras^1.48 against 0.98 (being worked on in the rig's own issue).
-- correct: the batch's peak memory is flat in the batch size (26 MB in one process, 67-69 MB
-  with 2 workers, one image each), and so is the time per file; 2 workers gain little because
-  each output is written atomically with an fsync (~25 of the ~85 ms a file go to ``fsync`` and
-  the rename, cProfile of ``correct_file``) and the disk serialises them; the plain loop does
-  not fsync.
-- photometric least squares grows as lights^1.47 (2 s at 32-96 lights against 45-90 ms for one
-  pinv product) and integrate's sparse ``lsq`` as pixels^1.3-1.8 (42-66 s and 1.1 GB at 1 MP;
-  4 MP is skipped): both in the photometric issue's hands.
+  reduced 2x would bring SB to ~40 ms. From 24 MP up the reduced copy and the faster PNG decode
+  win: 1.5x at 24 MP, 2.4x at 48 MP, and our time grows as MP^0.23 against the baseline's
+  MP^1.15. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
+- rig: ``calibrate_rig`` 0.28-0.41x ``cv2.calibrateMultiview`` at 2-8 cameras.
+- correct: the batch's peak memory is flat in the batch size (26 MB in one process, 68 MB with
+  2 workers, one image each), and so is the time per file; 2 workers gain little because each
+  output is written atomically with an fsync (~25 of the ~85 ms a file go to ``fsync`` and the
+  rename, cProfile of ``correct_file``) and the disk serialises them; the plain loop does not
+  fsync.
+- photometric: least squares 0.2-0.5x one pinv product (it also computes albedo, residuals and
+  masks); the default robust estimator 10-40x the least squares. Integration: ``lsq`` 0.03-0.05x
+  the FFT (17 s and 1.3 GB at 4 MP), ``dct`` 0.65-1.1x.
 """
 
 from __future__ import annotations
@@ -80,6 +80,9 @@ import numpy as np
 POINT_CAP_S = 150.0
 #: ... or would end the whole run after this many seconds (the issue allows 15 minutes).
 RUN_BUDGET_S = 780.0
+#: A point faster than this many seconds is run up to this many more times (the fastest counts):
+#: on a loaded machine one short run can be several times too slow.
+REPEATS_BELOW_S = (2.0, 2)
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,7 @@ def tiny() -> Sizes:
     """Sizes for a smoke test (a few seconds)."""
     return Sizes(views=(3, 4), view_size=(320, 240), distinct_views=4, megapixels=(0.08, 0.3), size_views=3,
                  render_mp=0.08, cameras=(2, 3), rig_frames=6, batch=(1, 3), workers=(1, 2),
-                 correct_size=(160, 120), ps_megapixels=(0.004, 0.016), ps_lights=4, lights=(4, 8),
+                 correct_size=(160, 120), ps_megapixels=(0.004, 0.016), ps_lights=8, lights=(8, 12),
                  lights_megapixels=0.004, integrate_megapixels=(0.004, 0.016))  # fmt: skip
 
 
@@ -297,6 +300,11 @@ def _pair(sweep: str, work: float, label: str, runs: Sequence[tuple[str, Callabl
             yield Point(sweep, work, label, series, math.nan, math.nan, why)
             continue
         dt, mb, _ = measure(fn)
+        for _ in range(REPEATS_BELOW_S[1]):  # short points again: the fastest run, the largest peak
+            if dt >= REPEATS_BELOW_S[0]:
+                break
+            dt2, mb2, _ = measure(fn)
+            dt, mb = min(dt, dt2), max(mb, mb2)
         guard.record(f"{sweep}/{series}", work, dt)
         yield Point(sweep, work, label, series, dt, mb)
 
@@ -524,7 +532,9 @@ def sweep_photometric(sizes: Sizes, guard: _Guard) -> Iterator[Point]:
     from camoptics.radiometry.photometric.stereo import photometric_stereo
 
     def runs(images: np.ndarray, L: np.ndarray, mask: np.ndarray) -> list[tuple[str, Callable[[], Any]]]:
-        return [("ours (ls)", lambda: photometric_stereo(images, L, mask)),
+        equal = np.ones(len(L))  # the lamps are equal: no strengths to estimate
+        return [("ours (ls)", lambda: photometric_stereo(images, L, mask, method="ls", intensities=equal)),
+                ("ours (robust, the default)", lambda: photometric_stereo(images, L, mask, intensities=equal)),
                 ("numpy pinv product", lambda: _pinv_normals(images, L))]  # fmt: skip
 
     L = _lights(sizes.ps_lights)
@@ -724,8 +734,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["POINT_CAP_S", "RUN_BUDGET_S", "PeakMemory", "Point", "Sizes", "exponents", "main", "measure", "plot",
-           "print_table", "run", "tiny"]  # fmt: skip
+__all__ = ["POINT_CAP_S", "REPEATS_BELOW_S", "RUN_BUDGET_S", "PeakMemory", "Point", "Sizes", "exponents", "main",
+           "measure", "plot", "print_table", "run", "tiny"]  # fmt: skip
 
 if __name__ == "__main__":
     raise SystemExit(main())
