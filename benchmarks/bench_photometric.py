@@ -22,10 +22,14 @@ Where the time goes (cProfile, this 2-core machine):
 
 - ls with K >= 32: the old code called a (3, K) x (K, 8192) sgemm per block under OpenBLAS's two
   threads: thread start-up and spinning on every small call made 512 x 512 x 96 take 0.73 s
-  against 0.03-0.04 s for one whole-stack matmul. Now each block is ~512 kB (cache-resident while
-  its residual is formed) and the blocks go to as many Python threads as the BLAS may use, each
-  calling a single-threaded BLAS (``threadpoolctl``); numpy releases the GIL in the products and
-  the element-wise passes. What remains is one read of the stack plus the residual pass.
+  against 0.03-0.04 s for one whole-stack matmul. Then (issue 18) one whole-stack matmul, but a
+  (3, K) x (K, P) product is a degenerate GEMM that OpenBLAS runs at a third of the memory
+  bandwidth on this machine (16-55 ms for the 100 MB stack, with the load), and normalising,
+  the transposes and ``threadpool_info()`` (1 ms: it parses the memory map) came on top. Now a
+  float32 grey stack goes through the C kernel ``camoptics.radiometry.photometric._lsc``: tiles
+  of 2048 pixels, the stack read once (four rows per sweep, accumulators in L1), normals written
+  interleaved, the residual from the tile still in L2, on as many threads as the BLAS may use
+  (persistent pool). Without the kernel: numpy blocks on threads, as before.
 - robust / irls on ball: under OpenBLAS's pool, 60-70 % of the time was thread spinning in small
   (P, K) x (K, 9) products (robust 1.5 s -> 0.45 s with one BLAS thread). Then: the per-pixel
   3 x 3 solves (now closed form, adjugate), the per-pixel sorts of the readings (one sort of the

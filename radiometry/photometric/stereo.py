@@ -15,9 +15,10 @@ so with ``b = rho n`` the lit readings are linear in ``b``: ``I / e = S b``. One
     with highlights and shadows 0.40 / 0.64 (least squares: 4.18 / 18.47 / 13.2 / 12.2); the
     best of our methods on each of them.
 ``"ls"``
-    least squares with one pseudo-inverse ``S^+`` (3 x K) applied to the whole image stack, in
-    cache-sized blocks spread over the BLAS thread budget (Woodham 1980): the exact answer for
-    Lambertian data, and the fastest.
+    least squares with one pseudo-inverse ``S^+`` (3 x K) applied to the whole image stack
+    (Woodham 1980): the exact answer for Lambertian data, and the fastest. A whole float32 grey
+    stack is solved in one pass by the optional C kernel (:func:`have_extension`), other stacks
+    in cache-sized numpy blocks; both spread over the BLAS thread budget.
 ``"shadow"``, ``"trimmed"``, ``"irls"`` (:mod:`.solvers`)
     a shadow threshold; 30 % / 30 % rank trimming; an M-estimator (Tukey, Cauchy or L1 by IRLS).
 ``"lookup"`` (:mod:`.lookup`)
@@ -371,7 +372,15 @@ def photometric_stereo(
     info: dict[str, Any] = {}
     strengths = None
 
-    if streamed:
+    kernel = _ls_kernel() if streamed and full and c == 1 else None
+    if kernel is not None and stack.dtype == np.float32 and stack.flags.c_contiguous:
+        normals = np.empty((h * w, 3), np.float32)
+        _ls_c(kernel, stack.reshape(k, -1), S, gains, normals, albedo.reshape(-1),
+              resid if residuals else None)
+        if not residuals:
+            resid[:] = np.nan
+        flags[albedo[:, 0] == 0] |= FLAG_DARK
+    elif streamed:
         # normals are written per block as contiguous rows of a (3, N) array, transposed once
         normals_t = np.zeros((3, h * w), np.float32)
         _ls_streamed(stack, S, idx_all, gains, gw, chunk, normals_t, albedo, resid, flags,
@@ -518,12 +527,89 @@ def _finish(
     n_used[idx] = np.where(fl & FLAG_FEW_READINGS, k, count)
 
 
-def _blas_threads() -> int:
-    """How many threads the BLAS may use now (respects ``threadpoolctl`` limits), >= 1."""
-    from threadpoolctl import threadpool_info
+_CONTROLLER: list[Any] = []  # one threadpoolctl.ThreadpoolController, made on first use
 
-    counts = [i.get("num_threads", 1) for i in threadpool_info() if i.get("user_api") == "blas"]
+
+def _blas_threads() -> int:
+    """How many threads the BLAS may use now (respects ``threadpoolctl`` limits), >= 1.
+
+    The libraries are found once (``threadpool_info()`` parses the process's memory map, about
+    1 ms a call); their thread counts are read on every call, so a caller's limits count.
+    """
+    from threadpoolctl import ThreadpoolController
+
+    if not _CONTROLLER:
+        _CONTROLLER.append(ThreadpoolController())
+    counts = [lib.num_threads for lib in _CONTROLLER[0].lib_controllers if lib.user_api == "blas"]
     return max(1, min(min(counts) if counts else 1, os.cpu_count() or 1))
+
+
+_POOLS: dict[int, Any] = {}  # thread pools of the least-squares kernel, by size
+if hasattr(os, "register_at_fork"):  # a forked child has the pools but not their threads
+    os.register_at_fork(after_in_child=_POOLS.clear)
+
+
+def _pool(workers: int) -> Any:
+    """A persistent pool of ``workers`` threads (starting threads cost ~0.5 ms a call)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    if workers not in _POOLS:
+        _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camoptics-lsc")
+    return _POOLS[workers]
+
+
+#: Use the compiled least-squares kernel when it was built (tests switch it off to compare).
+_USE_EXTENSION = True
+_KERNEL_PIXELS = 1 << 16  # pixels per thread below which the kernel runs on one thread
+
+
+def _ls_kernel() -> Any | None:
+    """The compiled kernel ``camoptics.radiometry.photometric._lsc``, or ``None`` (not built at
+    install, or switched off by :data:`_USE_EXTENSION`)."""
+    if not _USE_EXTENSION:
+        return None
+    try:
+        from camoptics.radiometry.photometric import _lsc
+    except ImportError:
+        return None
+    return _lsc
+
+
+def have_extension() -> bool:
+    """Whether least squares on a whole float32 grey stack runs in the one-pass C kernel
+    ``camoptics.radiometry.photometric._lsc``; without it the same solve runs in numpy blocks."""
+    return _ls_kernel() is not None
+
+
+def _ls_c(
+    kernel: Any, flat: NDArray[np.float32], S: NDArray[np.float64], gains: NDArray[np.float32],
+    normals: NDArray[np.float32], rho: NDArray[np.float32], resid: NDArray[np.float32] | None,
+) -> None:
+    """Least squares over a whole (K, P) float32 stack in one pass (the C kernel): ``b = S^+
+    diag(g) I`` per pixel, its norm and direction, and the residual ``|diag(g) I - S b| / sqrt K``.
+
+    A (3, K) x (K, P) product is a degenerate GEMM: OpenBLAS ran it at a third of the memory
+    bandwidth (512 x 512 x 96 lights: 30-55 ms), and normalising and the residual were further
+    passes. The kernel reads each tile of 2048 pixels once (the residual re-reads it from the
+    cache) on as many threads as the BLAS may use (one inside a batch worker), GIL released.
+    """
+    from camoptics.core.batch import in_worker
+
+    k, n_pix = flat.shape
+    g = gains[:, 0].astype(np.float64)
+    A = np.ascontiguousarray(np.linalg.pinv(S) * g[None, :], np.float32)
+    B = np.ascontiguousarray(S, np.float32)
+    wg = np.ascontiguousarray(g, np.float32)
+    threads = 1 if in_worker() else max(1, min(_blas_threads(), n_pix // _KERNEL_PIXELS))
+    step = -(-n_pix // threads)
+
+    def part(p0: int) -> None:
+        kernel.ls_solve(A, B, wg, flat, k, p0, min(n_pix, p0 + step), normals, rho, resid)
+
+    if threads == 1:
+        part(0)
+    else:
+        list(_pool(threads).map(part, range(0, n_pix, step)))
 
 
 def _ls_streamed(
