@@ -11,16 +11,21 @@
 - **ikeuchi-horn, 128 x 128 vase** (lit from (0.3, 0.2, 1), true albedo): ours (boundary pixels
   at their own slant, coarse levels relaxed, the finest level minimised by Gauss-Newton) against
   the 1981 Jacobi iteration with the boundary on the contour circle (this module's previous
-  default), interleaved pairs, median ratio with spread; accuracy = mean angular error. Where
-  the time went (cProfile): the Jacobi sweeps of the finest level, 1000-3000 of them at ~10 ms
-  (three bilinear table look-ups each); Gauss-Newton needs 10-30 steps of one sparse LU (~20 ms)
-  there, and the coarse levels' sweeps are 4-16x cheaper.
+  default), interleaved pairs, median ratio with spread; accuracy = mean angular error, and our
+  CPU time (the largest of the runs: process time, which the machine's load does not inflate as
+  it does the wall time). Where the time went (cProfile): the Jacobi sweeps of the finest level,
+  1000-3000 of them at ~10 ms (three bilinear table look-ups each); Gauss-Newton needs 10-30
+  steps of one sparse LU there, and the coarse levels' sweeps are 4-16x cheaper. Of the
+  Gauss-Newton's 2.4 s CPU, 1.5 s were the 16 LU factorisations with partial pivoting; the
+  matrix is symmetric positive definite, so SuperLU's symmetric mode without pivoting (44 ms a
+  step instead of 96, 35 % less fill) leaves 1.5 s in all, the same answer.
 
 Run: ``python -m benchmarks.bench_shading`` (or ``python -m benchmarks`` for all).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -131,16 +136,25 @@ def _ih_solve_rows(quick: bool) -> list[dict[str, Any]]:
     sc = R.vase_scene(size)
     light = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
     img = R.render(sc, light).images[0]
+    cpu: list[float] = []
+
+    def ours() -> Any:
+        c0 = time.process_time()
+        out = shape_from_shading(img, light, sc.mask, albedo=1.0)
+        cpu.append(time.process_time() - c0)
+        return out
+
     p = paired(
-        lambda: shape_from_shading(img, light, sc.mask, albedo=1.0),
+        ours,
         lambda: shape_from_shading(img, light, sc.mask, albedo=1.0, solver="jacobi",
                                    boundary_radius=2.0),
         pairs=1 if quick else 2, warmup=False,
     )
-    ours = evaluate_sfs(p.ours_result, sc.normals, sc.height).mean_angular_error_deg
+    err = evaluate_sfs(p.ours_result, sc.normals, sc.height).mean_angular_error_deg
     old = evaluate_sfs(p.baseline_result, sc.normals, sc.height).mean_angular_error_deg
     return [paired_row("ikeuchi-horn", f"{size}x{size} vase, light (0.3, 0.2, 1)", p,
-                       "the 1981 Jacobi iteration, boundary on f^2+g^2=4", f"{ours:.2f} deg",
+                       "the 1981 Jacobi iteration, boundary on f^2+g^2=4",
+                       f"{err:.2f} deg; CPU {max(cpu):.2f} s (issue 18 goal: < 5 s)",
                        f"{old:.2f} deg")]
 
 
