@@ -234,10 +234,11 @@ def _integrate_rows(quick: bool) -> list[dict[str, Any]]:
         d = (a - b)[m]
         return float(np.abs(d - d.mean()).max() / np.ptp(b[m]))
 
-    r, z_ours, _ = _row("integrate", "lsq 512x512 px, full rectangle (DCT path)",
+    r, z_ours, z_fft_full = _row("integrate", "lsq 512x512 px, full rectangle (DCT path)",
                               lambda: _lsq(gu, gv, full), "Frankot-Chellappa FFT (periodic)",
                               lambda: _fft(gu, gv, full), pairs)
     r["ours_accuracy"] = f"= direct factorisation to {dev(z_ours, direct_full, full):.0e} of relief"
+    r["baseline_accuracy"] = f"{dev(z_fft_full, direct_full, full):.0e} of relief from it"
     rows.append(r)
     direct_disc = _lsq(gu, gv, disc, "direct")
     r, z_amg, _ = _row("integrate", "lsq 512x512 px, disc mask (AMG-CG)",
@@ -245,9 +246,11 @@ def _integrate_rows(quick: bool) -> list[dict[str, Any]]:
                              lambda: _lsq(gu, gv, disc, "direct"), 1 if quick else 2)
     r["ours_accuracy"] = f"= factorisation to {dev(z_amg, direct_disc, disc):.0e} of relief"
     rows.append(r)
-    r, _, _ = _row("integrate", "lsq 512x512 px, disc mask (AMG-CG)",
-                         lambda: _lsq(gu, gv, disc), "Frankot-Chellappa FFT (a different, "
-                         "periodic problem)", lambda: _fft(gu, gv, disc), pairs)
+    r, _, z_fft = _row("integrate", "lsq 512x512 px, disc mask (AMG-CG)",
+                       lambda: _lsq(gu, gv, disc), "Frankot-Chellappa FFT (a different, "
+                       "periodic problem)", lambda: _fft(gu, gv, disc), pairs)
+    r["ours_accuracy"] = f"= factorisation to {dev(z_amg, direct_disc, disc):.0e} of relief"
+    r["baseline_accuracy"] = f"{dev(z_fft, direct_disc, disc):.0e} of relief from it"
     rows.append(r)
 
     cat = _SHARED / "photometric" / "bini_normals" / "Fig7_diligent" / "cat"
