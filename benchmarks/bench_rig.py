@@ -17,6 +17,14 @@ initialisation on at most 8 views per camera chosen to cover the same image cell
 (``camoptics.calibration.rig.init._init_views``); the joint solve then uses every view. The remaining time
 is the three single-camera initialisations (about two thirds) and the Jacobians (per view, one
 ``cv2.projectPoints`` with derivatives and one ``cv2.composeRT``).
+
+The rendered rig_sample (cProfile, 2026-12-17, 0.76 s in all): the three single-camera
+initialisations 0.42 s (``cv2.fisheye.calibrate`` 0.15 s; the valid-region (fold) checks of the
+two pinhole models 0.13 s, the distortion map evaluated on a dense grid of field angles), the
+joint Levenberg-Marquardt 0.18 s (its four Jacobians 0.13 s), the parameter uncertainties
+0.08 s. ``cv2.calibrateMultiview`` stops there after its own initialisations (an assertion, the
+row says so) in 0.3 s, so it is timed doing less; 2x it would need the initialisation without
+the fold checks and one Jacobian per step at most, not done.
 """
 
 from __future__ import annotations
