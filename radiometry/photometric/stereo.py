@@ -16,9 +16,9 @@ so with ``b = rho n`` the lit readings are linear in ``b``: ``I / e = S b``. One
     best of our methods on each of them.
 ``"ls"``
     least squares with one pseudo-inverse ``S^+`` (3 x K) applied to the whole image stack
-    (Woodham 1980): the exact answer for Lambertian data, and the fastest. A whole float32 grey
-    stack is solved in one pass by the optional C kernel (:func:`have_extension`), other stacks
-    in cache-sized numpy blocks; both spread over the BLAS thread budget.
+    (Woodham 1980): the exact answer for Lambertian data, and the fastest. A float32 grey stack
+    is solved in one pass by the optional C kernel (:func:`have_extension`), masked or not; other
+    stacks in cache-sized numpy blocks; both spread over the BLAS thread budget.
 ``"shadow"``, ``"trimmed"``, ``"irls"`` (:mod:`.solvers`)
     a shadow threshold; 30 % / 30 % rank trimming; an M-estimator (Tukey, Cauchy or L1 by IRLS).
 ``"lookup"`` (:mod:`.lookup`)
@@ -372,14 +372,19 @@ def photometric_stereo(
     info: dict[str, Any] = {}
     strengths = None
 
-    kernel = _ls_kernel() if streamed and full and c == 1 else None
+    kernel = _ls_kernel() if streamed and c == 1 else None
     if kernel is not None and stack.dtype == np.float32 and stack.flags.c_contiguous:
-        normals = np.empty((h * w, 3), np.float32)
+        normals = (np.empty if full else np.zeros)((h * w, 3), np.float32)
+        sel = None if full else np.ascontiguousarray(idx_all, np.int64)
         _ls_c(kernel, stack.reshape(k, -1), S, gains, normals, albedo.reshape(-1),
-              resid if residuals else None)
+              resid if residuals else None, sel)
         if not residuals:
-            resid[:] = np.nan
-        flags[albedo[:, 0] == 0] |= FLAG_DARK
+            resid[idx_all] = np.nan
+        inside = albedo[idx_all, 0]
+        fl = flags[idx_all]
+        fl[inside == 0] |= FLAG_DARK
+        flags[idx_all] = fl
+        n_used[idx_all] = k
     elif streamed:
         # normals are written per block as contiguous rows of a (3, N) array, transposed once
         normals_t = np.zeros((3, h * w), np.float32)
@@ -576,7 +581,7 @@ def _ls_kernel() -> Any | None:
 
 
 def have_extension() -> bool:
-    """Whether least squares on a whole float32 grey stack runs in the one-pass C kernel
+    """Whether least squares on a float32 grey stack runs in the one-pass C kernel
     ``camoptics.radiometry.photometric._lsc``; without it the same solve runs in numpy blocks."""
     return _ls_kernel() is not None
 
@@ -584,9 +589,11 @@ def have_extension() -> bool:
 def _ls_c(
     kernel: Any, flat: NDArray[np.float32], S: NDArray[np.float64], gains: NDArray[np.float32],
     normals: NDArray[np.float32], rho: NDArray[np.float32], resid: NDArray[np.float32] | None,
+    idx: NDArray[np.int64] | None = None,
 ) -> None:
     """Least squares over a whole (K, P) float32 stack in one pass (the C kernel): ``b = S^+
-    diag(g) I`` per pixel, its norm and direction, and the residual ``|diag(g) I - S b| / sqrt K``.
+    diag(g) I`` per pixel (every pixel, or the pixels ``idx`` of a mask, written in place), its
+    norm and direction, and the residual ``|diag(g) I - S b| / sqrt K``.
 
     A (3, K) x (K, P) product is a degenerate GEMM: OpenBLAS ran it at a third of the memory
     bandwidth (512 x 512 x 96 lights: 30-55 ms), and normalising and the residual were further
@@ -595,7 +602,8 @@ def _ls_c(
     """
     from camoptics.core.batch import in_worker
 
-    k, n_pix = flat.shape
+    k = flat.shape[0]
+    n_pix = flat.shape[1] if idx is None else idx.size
     g = gains[:, 0].astype(np.float64)
     A = np.ascontiguousarray(np.linalg.pinv(S) * g[None, :], np.float32)
     B = np.ascontiguousarray(S, np.float32)
@@ -604,8 +612,10 @@ def _ls_c(
     step = -(-n_pix // threads)
 
     def part(p0: int) -> None:
-        kernel.ls_solve(A, B, wg, flat, k, p0, min(n_pix, p0 + step), normals, rho, resid)
+        kernel.ls_solve(A, B, wg, flat, k, p0, min(n_pix, p0 + step), normals, rho, resid, idx)
 
+    if n_pix == 0:
+        return
     if threads == 1:
         part(0)
     else:
@@ -679,7 +689,8 @@ def _ls_streamed(
         if dark.any():
             n[:, dark] = 0
             rho[dark] = 0
-            res_blk[dark] = 0
+            if with_residuals:  # else NaN like every pixel: no residual was formed
+                res_blk[dark] = 0
             fl = flags[sel]
             fl[dark] |= FLAG_DARK
             flags[sel] = fl

@@ -4,7 +4,7 @@ The numpy block path is the reference (its normals are checked against Woodham's
 the renders' truth in test_stereo_photometric.py). The kernel sums the same float32 products in
 another order, so normals, albedo and residuals may differ by float32 rounding only: 2e-6
 (measured at most 4.2e-7 on these stacks); flags and dark pixels (a NaN reading, an all-zero
-pixel) must be identical.
+pixel) must be identical, with and without a mask.
 """
 
 from __future__ import annotations
@@ -39,20 +39,29 @@ def _stack(k: int, size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("k", [3, 7, 37, 96])
 @pytest.mark.parametrize("with_gains", [False, True])
 @pytest.mark.parametrize("residuals", [True, False])
+@pytest.mark.parametrize("masked", [False, True])
 def test_kernel_equals_numpy(monkeypatch: pytest.MonkeyPatch, k: int, with_gains: bool,
-                             residuals: bool) -> None:
+                             residuals: bool, masked: bool) -> None:
     img, S = _stack(k, 150, seed=k)  # 22 500 px: tiles of 2048 and a partial one
     gains = np.linspace(0.5, 2.0, k) if with_gains else np.ones(k)
-    fast = stereo.photometric_stereo(img, S, method="ls", intensities=gains, residuals=residuals)
+    mask = None
+    if masked:  # a disc, plus the two dark pixels
+        yy, xx = np.mgrid[0:150, 0:150]
+        mask = (xx - 80) ** 2 + (yy - 70) ** 2 < 60**2
+        mask[5, 7] = mask[9, 9] = True
+    fast = stereo.photometric_stereo(img, S, mask, method="ls", intensities=gains, residuals=residuals)
     monkeypatch.setattr(stereo, "_USE_EXTENSION", False)
-    ref = stereo.photometric_stereo(img, S, method="ls", intensities=gains, residuals=residuals)
+    ref = stereo.photometric_stereo(img, S, mask, method="ls", intensities=gains, residuals=residuals)
     np.testing.assert_allclose(fast.normals, ref.normals, atol=2e-6)
     np.testing.assert_allclose(fast.albedo, ref.albedo, rtol=2e-6, atol=2e-6)
     np.testing.assert_allclose(fast.residuals, ref.residuals, rtol=2e-6, atol=2e-6)
     np.testing.assert_array_equal(fast.flags, ref.flags)
     np.testing.assert_array_equal(fast.n_used, ref.n_used)
     assert fast.flags[5, 7] & stereo.FLAG_DARK and fast.flags[9, 9] & stereo.FLAG_DARK
-    assert not np.any(fast.normals[5, 7]) and np.isnan(fast.residuals).all() != residuals
+    assert not np.any(fast.normals[5, 7])
+    inside = np.ones((150, 150), bool) if mask is None else mask
+    assert np.isnan(fast.residuals[inside]).all() != residuals
+    assert not np.isnan(fast.residuals[~inside]).any()
 
 
 def test_kernel_threads_split_the_pixels(monkeypatch: pytest.MonkeyPatch) -> None:
