@@ -21,6 +21,7 @@ Each time is the best of as many runs as fill about half a second (at least 3).
 from __future__ import annotations
 
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,8 @@ import numpy as np
 import camoptics.radiometry.raw  # noqa: F401  (first: sets OMP_NUM_THREADS=1 before rawpy loads libgomp)
 from benchmarks.common import print_rows, row, timed
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "raw"
+SHARED = Path(os.environ.get("CAMOPTICS_SHARED_DATA",
+                             Path(__file__).resolve().parents[1].parent / "shared" / "data")) / "raw"
 FILES = {
     "colorchart.dng": SHARED / "tinydng_colorchart_dng" / "colorchart.dng",
     "Blackmagic.dng": SHARED / "blackmagic_pocket4k_dng" / "Blackmagic.dng",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,8 @@ import numpy as np
 from benchmarks.common import print_rows, row, timed
 
 ROOT = Path(__file__).resolve().parents[1]
-LEFT = ROOT.parent / "shared" / "data" / "calib" / "opencv_samples_left_right"
+LEFT = (Path(os.environ.get("CAMOPTICS_SHARED_DATA", ROOT.parent / "shared" / "data"))
+        / "calib" / "opencv_samples_left_right")  # fmt: skip
 
 
 def _board(cols: int = 9, rows: int = 6, square: float = 0.025) -> np.ndarray:
