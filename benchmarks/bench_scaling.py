@@ -38,24 +38,25 @@ missed). Batches hold one image per worker, so their peak must not grow with the
 Plots: ``docs/scaling_time.png`` and ``docs/scaling_memory.png`` (log-log, matplotlib's Agg
 backend), written by this tool (``--plots DIR`` elsewhere, ``--no-plots`` none).
 
-Where the time goes (the run of the committed plots, 2026-12-17, load 4-10 on 2 cores, and
-profiles of single cases):
+Where the time goes (the run of the committed plots, 2026-12-17 on the merged tree, 7.6 minutes
+at load 5-10 on 2 cores, and profiles of single cases):
 
-- calibrate at 1 MP: ours 0.09-0.14x. ``cv2.findChessboardCornersSB``, our first detector,
+- calibrate at 1 MP: ours 0.07-0.14x. ``cv2.findChessboardCornersSB``, our first detector,
   costs ~110 ms of CPU on a 1224 x 816 view (images up to ``max_side_px`` = 1280 get no reduced
   copy), where the baseline's classic detector takes 3-5 ms on these clean renders; a copy
   reduced 2x would bring SB to ~40 ms. From 24 MP up the reduced copy and the faster PNG decode
-  win: 1.5x at 24 MP, 2.4x at 48 MP, and our time grows as MP^0.23 against the baseline's
-  MP^1.15. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
-- rig: ``calibrate_rig`` 0.28-0.41x ``cv2.calibrateMultiview`` at 2-8 cameras.
-- correct: the batch's peak memory is flat in the batch size (26 MB in one process, 68 MB with
-  2 workers, one image each), and so is the time per file; 2 workers gain little because each
-  output is written atomically with an fsync (~25 of the ~85 ms a file go to ``fsync`` and the
-  rename, cProfile of ``correct_file``) and the disk serialises them; the plain loop does not
-  fsync.
-- photometric: least squares 0.2-0.5x one pinv product (it also computes albedo, residuals and
-  masks); the default robust estimator 10-40x the least squares. Integration: ``lsq`` 0.03-0.05x
-  the FFT (17 s and 1.3 GB at 4 MP), ``dct`` 0.65-1.1x.
+  win: 2.0x at 24 MP, 2.1x at 48 MP, and our time grows as MP^0.25 against the baseline's
+  MP^1.10. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
+- rig: ``calibrate_rig`` 0.48-0.90x ``cv2.calibrateMultiview`` at 2-8 cameras (the
+  single-camera initialisations, see bench_rig).
+- correct: the batch's peak memory is flat in the batch size (26 MB in one process, 67-68 MB with
+  2 workers, one image each); each output is written atomically with an fsync (~25 of the ~85
+  ms a file go to ``fsync`` and the rename, cProfile of ``correct_file``) and the disk
+  serialises them; the plain loop does not fsync.
+- photometric: least squares (masked: the C kernel gathers the mask's readings per tile, and
+  forms the residuals) 0.16-0.87x one pinv product over every pixel without residuals; the
+  default robust estimator 20-100x the least squares. Integration: ``lsq`` on the sphere's mask
+  0.03-0.05x the FFT (38 s and 1.3 GB at 4 MP), ``dct`` 0.81-0.86x.
 """
 
 from __future__ import annotations
