@@ -4,7 +4,8 @@
 field, the residual histogram, the coverage map, the distortion field, the projection-uncertainty
 map and, when given, the cross-validation difference map, under a header with the lens model, the
 RMS, the views used, the outliers and the uncertainty at the centre and the corners. The page has
-no external resources and a responsive layout (images scale to the viewport width).
+no external resources and a responsive layout (images scale to the viewport width). The plots
+follow mrcal's residual and uncertainty views [1]_.
 
 References
 ----------
@@ -391,7 +392,7 @@ def calibration_trust(
     dict
         ``projection_uncertainty_px`` (:func:`camoptics.calibration.uncertainty.uncertainty_summary`),
         ``intrinsics_std`` (1-sigma per parameter, marginal), ``observation_sigma_px``
-        (per coordinate), ``coverage`` (:meth:`CoverageReport.to_dict`, with ``advice``),
+        (per coordinate), ``coverage`` (:meth:`~.CoverageReport.to_dict`, with ``advice``),
         ``cross_validation`` (when asked), ``lens_model_choice`` (when asked), ``model_check``,
         ``valid_region`` (with ``status`` of each named point: valid, uncertain, outside the
         image circle or without a ray, and why), ``image_circle`` (when given) and ``report``

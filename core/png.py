@@ -1,6 +1,8 @@
 """A fast reader for the common PNG: 8 bits a sample, not interlaced, no palette.
 
-Decoding a 24-MP grey PNG with OpenCV (libpng and zlib) takes about 240 ms, and in the
+The reader follows the PNG specification [1]_ (chunk layout, IHDR, the five scanline filters)
+and inflates with libdeflate [2]_. Decoding a 24-MP grey PNG with OpenCV (libpng and zlib) takes
+about 240 ms, and in the
 calibration pipeline both we and the baseline (``cv2.imread``) pay it for every view, so it was
 three quarters of either's CPU time (``benchmarks/bench_calibrate.py``). Here the IDAT stream is
 inflated by libdeflate (through imagecodecs, already a dependency: 46 ms instead of zlib's

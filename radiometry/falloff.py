@@ -1,8 +1,7 @@
 """Radiometry of image formation: solid angle, intensity, irradiance, radiance, cos^4 falloff.
 
-The functions follow the course's derivation (lecture "Cameras, radiometry and reflectance",
-``../shared/seeds/lecture-cameras-radiometry-reflectance.txt``, slides 97-116) and Horn's
-*Robot Vision* chapter 10. All quantities are SI: metres, square metres, steradians, watts,
+The functions follow the derivation of the lecture notes [2]_ (slides 97-116) and Horn's
+*Robot Vision* chapter 10 [1]_. All quantities are SI: metres, square metres, steradians, watts,
 radians.
 
 The image irradiance of a scene patch of radiance L seen at angle alpha off the optical axis is
@@ -17,7 +16,8 @@ included) rather than a radial guess ``atan(r / f)``.
 References
 ----------
 .. [1] B. K. P. Horn, *Robot Vision*, MIT Press 1986, sections 10.2-10.5 (eq. 10.6).
-.. [2] Course lecture "Radiometry and Reflectance", slides 97-116: solid angle dw = dA cos(theta)
+.. [2] K. M. Captain, lecture notes "Cameras, lenses, radiometry and reflectance", EC-364 Computer
+   Vision, SVNIT Surat, slides 97-116: solid angle dw = dA cos(theta)
    / r^2, radiant intensity J = dPhi / dw, irradiance E = J cos(theta) / r^2, radiance
    L = d^2 Phi / (dA cos(theta) dw), and E = L (pi/4) (d/f)^2 cos^4(alpha).
 """
@@ -75,7 +75,8 @@ def solid_angle(area_m2: ArrayLike, distance_m: ArrayLike, theta_rad: ArrayLike 
     0.0001
     """
     r = _positive("distance_m", distance_m, "metres")
-    return np.asarray(area_m2, dtype=np.float64) * np.cos(theta_rad) / r**2
+    out = np.asarray(area_m2, dtype=np.float64) * np.cos(theta_rad) / r**2
+    return float(out) if out.ndim == 0 else out
 
 
 def radiant_intensity(flux_w: ArrayLike, solid_angle_sr: ArrayLike) -> Any:
@@ -240,7 +241,7 @@ def image_irradiance(
     return float(out) if out.ndim == 0 else out
 
 
-def cos4_falloff(ray_angle_rad: ArrayLike) -> NDArray[np.float64]:
+def cos4_falloff(ray_angle_rad: ArrayLike) -> Any:
     """The natural falloff ``cos^4(alpha)`` relative to the optical axis (1 on axis).
 
     Parameters
@@ -250,7 +251,7 @@ def cos4_falloff(ray_angle_rad: ArrayLike) -> NDArray[np.float64]:
 
     Returns
     -------
-    ndarray
+    float or ndarray
         Relative irradiance, same shape, in (0, 1].
 
     References
@@ -258,7 +259,8 @@ def cos4_falloff(ray_angle_rad: ArrayLike) -> NDArray[np.float64]:
     .. [1] Horn, *Robot Vision*, eq. 10.6.
     """
     a = np.asarray(ray_angle_rad, dtype=np.float64)
-    return np.cos(a) ** 4
+    out = np.cos(a) ** 4
+    return float(out) if out.ndim == 0 else out
 
 
 def natural_falloff(camera: Any) -> NDArray[np.float64]:

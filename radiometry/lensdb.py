@@ -10,7 +10,7 @@ Two lookups:
 
 - :func:`camera_from_exif` takes a photo's Make and Model. Lensfun's own exact search comes
   first; then names compared without case, spaces and punctuation, with or without the maker
-  (the frobisher JPEGs of ../shared/data say Make "Canon", Model "EOS 5D Mark II", which
+  (the frobisher JPEGs of colour-hdri-tests-datasets say Make "Canon", Model "EOS 5D Mark II", which
   Lensfun's exact search misses: it lists "Canon EOS 5D Mark II").
 - :func:`resolve_camera` takes what a person types ("Nikon D850", "Canon EOS 5D Mark II",
   "ILCE-7M3", "D850") the same way, then accepts a name whose words appear, in order, in
@@ -222,7 +222,7 @@ def _closest(query: str) -> list[str]:
 
 
 def _words(text: str) -> list[str]:
-    """Lensfun's words: runs of digits or of letters, lower case, punctuation dropped [1]_."""
+    """Lensfun's words: runs of digits or of letters, lower case, punctuation dropped [1]."""
     return re.findall(r"[0-9]+|[a-z]+", text.lower())
 
 
@@ -297,7 +297,7 @@ def _camera_object(body: CameraBody) -> Any:
 def lenses_for(body: CameraBody, name: str | None = None) -> list[LensLimits]:
     """Lenses Lensfun lists for a body (its mount and compatible ones), best match first.
 
-    ``name`` uses Lensfun's exact search, which ignores case and word order [1]_; without a
+    ``name`` uses Lensfun's exact search, which ignores case and word order [1]; without a
     name, every lens of the mount (for a fixed-lens camera, its own lens).
     """
     cam = _camera_object(body)

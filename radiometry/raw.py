@@ -1,8 +1,9 @@
 """Raw decoding to linear camera RGB: black = 0, white (saturation) = 1, float32.
 
 The decode is written out step by step instead of trusting one ``rawpy.postprocess`` call,
-because three of LibRaw's defaults break linearity or colour on real files
-(``../shared/research/radiometry.md`` sections 0 and 4):
+because three of LibRaw's defaults break linearity or colour on real files (measured on public
+test files: syoyo/tinydng's colorchart.dng, imageio/test_images' Blackmagic.dng and
+Nikon_uncompressed.nef, letmaik/rawpy's RAW_KODAK_DC50.KDC; see also the LibRaw issues of [2]_):
 
 - LibRaw rescales by the frame's own maximum unless ``adjust_maximum_thr=0`` (colorchart.dng
   came out x1.285); here the scale is always ``(raw - black) / (white - black)`` with the
@@ -13,7 +14,8 @@ because three of LibRaw's defaults break linearity or colour on real files
   data: the default decode clips 87.5 % of it. Non-CFA files are recognised, and a white level
   below the data maximum is replaced by the full range of the data's bit depth.
 
-Steps: read the mosaic -> subtract black (or a dark frame) -> scale by white -> demosaic
+The scaling and the camera matrix follow dcraw [1]_ and the DNG colour mapping [3]_. Steps:
+read the mosaic -> subtract black (or a dark frame) -> scale by white -> demosaic
 (``half``: one pixel per CFA quad; ``bilinear``/``ea``: OpenCV on the scaled mosaic, the fast
 path; ``vng``/``ppg``/``ahd``/``dcb``/``dht``/``aahd``: LibRaw with the linear recipe) -> white
 balance -> colour (camera RGB, CIE XYZ or linear sRGB).
@@ -540,7 +542,7 @@ def _cfa_info(
         daylight_wb=daylight_wb,
         color_matrix=None if matrix is None else _matrix_or_none(matrix),
         color_matrix_source=matrix_source if matrix is not None else "none",
-        rgb_xyz_matrix=None,  # all zero from LibRaw for every DNG (research notes 4.2) and the DC50
+        rgb_xyz_matrix=None,  # all zero from LibRaw for every DNG (LibRaw#425, #751) and the DC50
         size=(int(data.shape[1]), int(data.shape[0])),
         planes=1,
         exif=_read_exif(None, tags),
@@ -720,7 +722,7 @@ def read_raw_tags(path: str | os.PathLike[str]) -> dict[str, Any]:
     has a tag wins (TIFF/EP raws such as the DC50's KDC keep their EXIF tags in IFD 0). Values
     are as tifffile gives them: rationals as ``(numerator, denominator)`` tuples. A raw that is
     not a TIFF container (CR3, RAF, ...) gives ``{}``: only LibRaw's values in
-    :attr:`RawInfo.exif` are known for it.
+    ``RawInfo.exif`` are known for it.
 
     Raises
     ------
@@ -1194,7 +1196,7 @@ def colour_matrix(
 ) -> tuple[NDArray[np.float64] | None, dict[str, Any]]:
     """The 3x3 matrix from white-balanced camera RGB to ``colour``, and how it was found.
 
-    For a DNG with colour tags (:attr:`RawInfo.dng_colour`), the DNG specification 1.6,
+    For a DNG with colour tags (``RawInfo.dng_colour``), the DNG specification 1.6,
     chapter 6 (:mod:`camoptics.radiometry.dngcolour`): the white balance's neutral ``1 / m``
     gives its chromaticity and temperature by the specification's iteration, the two
     calibrations (ColorMatrix, ForwardMatrix, CameraCalibration) are interpolated in mired,
@@ -1203,7 +1205,7 @@ def colour_matrix(
     adaptation, as the DNG SDK renders sRGB.
 
     Otherwise LibRaw's ``color_matrix`` (rgb_cam; reproduces LibRaw's sRGB output to a median
-    relative 7-9e-5 on the two DNGs, research notes 4.1), or the camera's own matrix (the KDC):
+    relative 7-9e-5 on colorchart.dng and Blackmagic.dng), or the camera's own matrix (the KDC):
     linear sRGB = rgb_cam @ camRGB, XYZ = M_sRGB->XYZ (IEC 61966-2-1) @ rgb_cam, XYZ D50 by
     Bradford from that. ``rgb_xyz_matrix`` is never used (all zero for DNGs, LibRaw#425, #751).
 
@@ -1211,7 +1213,7 @@ def colour_matrix(
     ----------
     info : RawInfo
     colour : str
-        One of :data:`COLOURS`.
+        One of ``COLOURS``.
     multipliers : array_like, optional
         The white-balance multipliers (R, G, B) the image was multiplied by (default 1, 1, 1).
 
@@ -1420,7 +1422,7 @@ def linearity(path: str | os.PathLike[str], image: NDArray[np.floating[Any]], de
     """Slope and offset of a decoded camera-RGB image against ``(raw - black) / (white - black)``.
 
     The reference is computed here independently of the decode, from LibRaw's
-    ``raw_colors_visible`` and ``black_level_per_channel`` (research notes 4.1): at every CFA
+    ``raw_colors_visible`` and ``black_level_per_channel`` (rawpy#115: indexed by CFA colour): at every CFA
     site the decoded value of the site's own colour (for ``half``: R, mean G, B of each quad) is
     regressed on the reference, over samples in (0.002, 0.95). A linear decode has slope 1 and
     offset 0.

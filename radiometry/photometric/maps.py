@@ -1,11 +1,12 @@
 """Reflectance maps R(p, q) and R(f, g), iso-brightness plots, and the image irradiance equation.
 
 A reflectance map gives image brightness as a function of surface orientation for one material,
-one viewer and a fixed set of distant light sources (Horn 1977). Here it is built from any
-reflectance function of :mod:`camoptics.radiometry.reflectance` and any number of sources with intensities:
-``R(p, q) = sum_k E_k phi(n(p, q), s_k, v)``, in gradient space or in stereographic coordinates
-(which also cover the occluding contour ``f^2 + g^2 = 4``). Viewer frame and signs as in
-:mod:`camoptics.radiometry.photometric.gradient`.
+one viewer and a fixed set of distant light sources (Horn 1977 [2]_). Here it is built from any
+reflectance function (Woodham's reflectance maps [1]_ are special cases) of
+:mod:`camoptics.radiometry.reflectance` and any number of sources with intensities: ``R(p, q) =
+sum_k E_k phi(n(p, q), s_k, v)`` (several sources as Horn and Sjoberg [3]_), in gradient space or in
+stereographic coordinates (which also cover the occluding contour ``f^2 + g^2 = 4``). Viewer frame
+and signs as in :mod:`camoptics.radiometry.photometric.gradient`.
 
 References
 ----------
@@ -71,6 +72,11 @@ def _sources(lights: ArrayLike, intensities: ArrayLike | None) -> tuple[Array, A
     return s / norm, e
 
 
+def _scalar_or_array(a: Array) -> Any:
+    """A Python float for a scalar result (docs/conventions.md), the array otherwise."""
+    return float(a) if a.ndim == 0 else a
+
+
 def reflectance_map(
     normals: ArrayLike,
     lights: ArrayLike,
@@ -133,26 +139,26 @@ def lambertian_map_pq(p: ArrayLike, q: ArrayLike, ps: float, qs: float, rho: flo
     """
     p, q = np.asarray(p, np.float64), np.asarray(q, np.float64)
     r = rho * (1 + p * ps + q * qs) / (np.sqrt(1 + p * p + q * q) * np.sqrt(1 + ps * ps + qs * qs))
-    return np.maximum(r, 0.0)
+    return _scalar_or_array(np.maximum(r, 0.0))
 
 
 def maria_map_pq(p: ArrayLike, q: ArrayLike, ps: float, qs: float, rho: float = 1.0) -> Array:
     """Woodham eq. 12, ``R3 = rho (1 + p ps + q qs) / sqrt(1 + ps^2 + qs^2)``, linear in (p, q);
     clipped at 0."""
     p, q = np.asarray(p, np.float64), np.asarray(q, np.float64)
-    return np.maximum(rho * (1 + p * ps + q * qs) / np.sqrt(1 + ps * ps + qs * qs), 0.0)
+    return _scalar_or_array(np.maximum(rho * (1 + p * ps + q * qs) / np.sqrt(1 + ps * ps + qs * qs), 0.0))
 
 
 def lambertian_map_fg(f: ArrayLike, g: ArrayLike, fs: float, gs: float, rho: float = 1.0) -> Array:
     """Woodham eq. 13, ``R2(f, g) = rho [16 (f fs + g gs) + (4 - f^2 - g^2)(4 - fs^2 - gs^2)]
     / [(4 + f^2 + g^2)(4 + fs^2 + gs^2)]``, clipped at 0.
 
-    (The seed text prints ``16 rho (f fs + g gs) + ...``; ``rho`` multiplies the whole fraction, as
-    the normal ``(-4f, -4g, 4 - f^2 - g^2) / (4 + f^2 + g^2)`` shows.)
+    (Woodham's text prints ``16 rho (f fs + g gs) + ...``; ``rho`` multiplies the whole fraction,
+    as the normal ``(-4f, -4g, 4 - f^2 - g^2) / (4 + f^2 + g^2)`` shows.)
     """
     f, g = np.asarray(f, np.float64), np.asarray(g, np.float64)
     num = 16 * (f * fs + g * gs) + (4 - f * f - g * g) * (4 - fs * fs - gs * gs)
-    return np.maximum(rho * num / ((4 + f * f + g * g) * (4 + fs * fs + gs * gs)), 0.0)
+    return _scalar_or_array(np.maximum(rho * num / ((4 + f * f + g * g) * (4 + fs * fs + gs * gs)), 0.0))
 
 
 def effective_source(

@@ -64,7 +64,7 @@ def test_kernel_gives_the_fallbacks_rays(name: str, monkeypatch: pytest.MonkeyPa
     ref, got = _both(monkeypatch, lambda: cam.unproject(px))
     _same(ref, got)
     assert 0.1 < np.isfinite(ref[:, 0]).mean() < 1.0  # both valid and invalid pixels are exercised
-    q = cam._pixels_to_normalised(px)
+    q = cam.pixels_to_distorted_normalised(px)
     (r_ref, ok_ref), (r_got, ok_got) = _both(monkeypatch, lambda: distortion.distorted_to_rays(q, d, lens_model))
     assert np.array_equal(ok_ref, ok_got)
     _same(r_ref, r_got)
