@@ -31,7 +31,8 @@ import numpy as np
 
 from benchmarks.common import print_rows, row, timed
 
-SHARED = Path(os.environ.get("CAMOPTICS_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "raw"
+SHARED = Path(os.environ.get("CAMOPTICS_SHARED_DATA",
+                             Path(__file__).resolve().parents[1].parent / "shared" / "data")) / "raw"
 FILES = {
     "colorchart.dng": SHARED / "tinydng_colorchart_dng" / "colorchart.dng",
     "Blackmagic.dng": SHARED / "blackmagic_pocket4k_dng" / "Blackmagic.dng",
