@@ -56,12 +56,30 @@ def _summary(rig: Any, compare: dict[str, Any] | None = None) -> dict[str, Any]:
         "rms_px": rig.rms_px,
         "rms_convention": "RMS per point (2-D norm)",
         "board": rig.board,
+        "board_warp_mm": _warp_mm(rig),
     }
     if compare is not None:
         out["opencv_calibrate_multiview"] = {
             k: v for k, v in compare.items() if k not in ("opencv_T_cam_ref", "opencv_K")
         }
     return out
+
+
+def _warp_mm(rig: Any) -> dict[str, float | None] | None:
+    """The board warp in mm (as mrcal prints it), or None when not estimated."""
+    w, sd = rig.board_warp_m, rig.board_warp_std_m
+    if w is None:
+        return None
+    return {"x": 1e3 * w[0], "y": 1e3 * w[1],
+            "x_std": None if sd is None else 1e3 * sd[0], "y_std": None if sd is None else 1e3 * sd[1]}  # fmt: skip
+
+
+def _warp_row(rig: Any) -> tuple[str, str] | None:
+    bw = _warp_mm(rig)
+    if bw is None:
+        return None
+    return ("board warp (centre)", f"x {bw['x']:.3f} +/- {bw['x_std'] or 0:.3f} mm, "
+                                   f"y {bw['y']:.3f} +/- {bw['y_std'] or 0:.3f} mm")
 
 
 def _human(rig: Any, compare: dict[str, Any] | None, files: dict[str, dict[str, str]] | None = None) -> None:
@@ -85,6 +103,8 @@ def _human(rig: Any, compare: dict[str, Any] | None, files: dict[str, dict[str, 
         rows.append((f"baseline {k}", f"{v * 1e3:.3f} +/- {rig.baseline_std_m.get(k, 0) * 1e3:.3f} mm, "
                      f"pair RMS {rig.pair_rms_px.get(k, float('nan')):.3f} px"))  # fmt: skip
     rows.append(("RMS", f"{rig.rms_px:.3f} px per point"))
+    if _warp_row(rig):
+        rows.append(_warp_row(rig))  # type: ignore[arg-type]
     if rig.uncertainty_method:
         iid = ", ".join(f"{k} {v * 1e3:.3f} mm" for k, v in rig.baseline_std_iid_m.items())
         rows.append(("1-sigma", rig.uncertainty_method + (f" (baselines i.i.d.: {iid})" if iid else "")))
@@ -116,6 +136,8 @@ def _write_report(path: Path, rig: Any, summary: dict[str, Any]) -> None:
     for k, v in summary["baselines_m"].items():
         rows.append((f"baseline {k}", f"{1e3 * v:.3f} +/- {1e3 * summary['baseline_std_m'].get(k, 0):.3f} mm, "
                      f"pair RMS {summary['pair_rms_px'].get(k, float('nan')):.3f} px"))  # fmt: skip
+    if _warp_row(rig):
+        rows.append(_warp_row(rig))  # type: ignore[arg-type]
     if rig.uncertainty_method:
         rows.append(("1-sigma", rig.uncertainty_method))
     figs = []
@@ -163,6 +185,8 @@ def _write_report(path: Path, rig: Any, summary: dict[str, Any]) -> None:
               help="1-sigma allowing for corner errors correlated within a frame: the larger of the i.i.d. "
                    "figure and a cluster-robust sandwich over frames (cluster) or a leave-one-frame-out "
                    "jackknife (one re-solve per frame); iid assumes independent corners.")
+@click.option("--board-warp", is_flag=True,
+              help="Also estimate the board's flex (mrcal's two-parameter warp, reported in mm), jointly.")
 @click.option("--kalibr", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write a Kalibr camchain.yaml (T_cn_cnm1).")
 @click.option("--ros", type=click.Path(file_okay=False, path_type=Path), default=None,
@@ -177,7 +201,7 @@ def _write_report(path: Path, rig: Any, summary: dict[str, Any]) -> None:
                ["cameras"])
 def rig_cmd(cameras: tuple[str, ...], board: str, out: Path, names: tuple[str, ...],
             models: tuple[str, ...], reference: str | None, match: str, no_outliers: bool,
-            compare_opencv: bool, uncertainty: str, kalibr: Path | None, ros: Path | None,
+            compare_opencv: bool, uncertainty: str, board_warp: bool, kalibr: Path | None, ros: Path | None,
             colmap: Path | None, report: Path | None, workers: int | None, as_json: bool) -> None:  # fmt: skip
     """Calibrate a rig of cameras (stereo or N cameras, pinhole and fisheye mixed)."""
     from camoptics.calibration.formats.rig import save_rig, write_colmap_rig, write_kalibr_rig, write_ros_stereo
@@ -195,7 +219,8 @@ def rig_cmd(cameras: tuple[str, ...], board: str, out: Path, names: tuple[str, .
                                       workers=workers)  # fmt: skip
     ref: Any = 0 if reference is None else (int(reference) if reference.isdigit() else reference)
     rig = calibrate_rig(obs, b.object_points(), reference=ref, board=b.spec,
-                        outlier_rejection=not no_outliers, uncertainty=uncertainty)  # fmt: skip
+                        outlier_rejection=not no_outliers, uncertainty=uncertainty,
+                        board_warp=board_warp)  # fmt: skip
     cmp = compare_calibrate_multiview(obs, b.object_points(), rig) if compare_opencv else None
     save_rig(out, rig)
     summary = _summary(rig, cmp)

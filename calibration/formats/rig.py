@@ -131,6 +131,10 @@ def save_rig(path: str | os.PathLike[str], rig: RigCalibration) -> Path:
             fs.write("rms_convention", "RMS per point (2-D norm)")
             fs.write("sigma_px", float(rig.sigma_px))
             fs.write("n_iterations", int(rig.n_iterations))
+            if rig.board_warp_m is not None:  # mm, as the summary and mrcal print it
+                sd = rig.board_warp_std_m or (np.nan, np.nan)
+                fs.write("board_warp_mm", 1e3 * np.asarray(rig.board_warp_m, np.float64).reshape(-1, 1))
+                fs.write("board_warp_std_mm", 1e3 * np.asarray(sd, np.float64).reshape(-1, 1))
             _write_node(fs, "pairs", pairs)
             fs.endWriteStruct()
         finally:
@@ -198,7 +202,16 @@ def load_rig(path: str | os.PathLike[str]) -> RigCalibration:
         baseline_std_m={str(q["cameras"]): float(q["baseline_std_m"]) for q in pairs},
         board=str(r.get("board", "")),
         n_iterations=int(r.get("n_iterations", 1)),
+        board_warp_m=_mm_pair(r.get("board_warp_mm")),
+        board_warp_std_m=_mm_pair(r.get("board_warp_std_mm")),
     )
+
+
+def _mm_pair(v: Any) -> tuple[float, float] | None:
+    if v is None:
+        return None
+    a = 1e-3 * np.asarray(v, np.float64).ravel()
+    return (float(a[0]), float(a[1]))
 
 
 # --------------------------------------------------------------------------------------------

@@ -149,6 +149,11 @@ class RigCalibration:
         The baselines' 1-sigma that allows for errors correlated within a frame (cluster-robust
         sandwich or jackknife, as ``uncertainty_method`` says), metres; ``baseline_std_m`` is the
         larger of this and ``baseline_std_iid_m``. Empty for ``uncertainty="iid"``.
+    board_warp_m : tuple of 2 floats or None
+        The board's deflection at its centre along its x and y, metres (mrcal's
+        ``calobject_warp``), when the solve estimated it (``calibrate_rig(board_warp=True)``).
+    board_warp_std_m : tuple of 2 floats or None
+        Its 1-sigma, metres (by ``uncertainty_method``).
     """
 
     cameras: tuple[RigCamera, ...]
@@ -164,6 +169,8 @@ class RigCalibration:
     uncertainty_method: str = ""
     baseline_std_iid_m: dict[str, float] = field(default_factory=dict)
     baseline_std_robust_m: dict[str, float] = field(default_factory=dict)
+    board_warp_m: tuple[float, float] | None = None
+    board_warp_std_m: tuple[float, float] | None = None
 
     @property
     def names(self) -> list[str]:
@@ -224,6 +231,8 @@ class RigCalibration:
             "spanning_tree": [list(e) for e in self.spanning_tree],
             "n_iterations": self.n_iterations,
             "T_ref_board": {k: np.asarray(v).tolist() for k, v in self.T_ref_board.items()},
+            "board_warp_m": None if self.board_warp_m is None else list(self.board_warp_m),
+            "board_warp_std_m": None if self.board_warp_std_m is None else list(self.board_warp_std_m),
         }
 
     @classmethod
@@ -249,6 +258,8 @@ class RigCalibration:
             uncertainty_method=str(d.get("uncertainty_method", "")),
             baseline_std_iid_m={str(k): float(v) for k, v in d.get("baseline_std_iid_m", {}).items()},
             baseline_std_robust_m={str(k): float(v) for k, v in d.get("baseline_std_robust_m", {}).items()},
+            board_warp_m=_pair(d.get("board_warp_m")),
+            board_warp_std_m=_pair(d.get("board_warp_std_m")),
         )
 
     def summary(self) -> str:
@@ -265,4 +276,12 @@ class RigCalibration:
         for k, v in self.baselines_m().items():
             sd = self.baseline_std_m.get(k, math.nan)
             lines.append(f"  baseline {k}: {1e3 * v:.3f} +/- {1e3 * sd:.3f} mm")
+        if self.board_warp_m is not None:
+            sd = self.board_warp_std_m or (math.nan, math.nan)
+            lines.append(f"  board warp (centre): x {1e3 * self.board_warp_m[0]:.3f} +/- {1e3 * sd[0]:.3f} mm, "
+                         f"y {1e3 * self.board_warp_m[1]:.3f} +/- {1e3 * sd[1]:.3f} mm")
         return "\n".join(lines)
+
+
+def _pair(v: Any) -> tuple[float, float] | None:
+    return None if v is None else (float(v[0]), float(v[1]))

@@ -27,7 +27,11 @@ class _Problem:
     """Parameter packing, residuals and the Jacobian sparsity of the rig bundle adjustment.
 
     x = [intrinsics of camera 0..C-1 (model.params)] + [rvec, t of T_cam_ref, c != ref]
-        + [rvec, t of T_ref_board per frame].
+        + [rvec, t of T_ref_board per frame] + [the board warp (w_x, w_y), metres, when estimated].
+
+    The board warp is that of the single-camera solve (:func:`camoptics.calibration.solver.warp_basis`,
+    mrcal's two-parameter flex): board point ``i`` sits at ``P_i + (basis_i @ w) e_z`` in the board
+    frame, the same deformation in every frame.
     """
 
     def __init__(
@@ -40,6 +44,7 @@ class _Problem:
         frame_idx: NDArray[np.int64],
         point_idx: NDArray[np.int64],
         observed: NDArray[np.float64],
+        warp_basis: NDArray[np.float64] | None = None,
     ) -> None:
         self.models = list(models)
         self.C = len(models)
@@ -52,7 +57,9 @@ class _Problem:
         self.ext_cams = [c for c in range(self.C) if c != reference]
         self.ext_off = {c: int(self.intr_off[-1] + 6 * i) for i, c in enumerate(self.ext_cams)}
         self.board_off = int(self.intr_off[-1] + 6 * len(self.ext_cams))
-        self.n = self.board_off + 6 * self.F
+        self.warp_off = self.board_off + 6 * self.F
+        self.basis = None if warp_basis is None else np.asarray(warp_basis, np.float64).reshape(-1, 2)
+        self.n = self.warp_off + (0 if self.basis is None else 2)
         self.set_observations(cam_idx, frame_idx, point_idx, observed)
 
     def set_observations(
@@ -104,8 +111,21 @@ class _Problem:
         o = self.ext_off[c]
         return _T(x[o : o + 3], x[o + 3 : o + 6])
 
+    def warp(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The board warp ``(w_x, w_y)``, metres (zeros when not estimated)."""
+        return np.zeros(2) if self.basis is None else x[self.warp_off : self.warp_off + 2]
+
+    def board_points(self, x: NDArray[np.float64], points: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Board-frame coordinates of the given point ids, warped."""
+        P = self.P[points]
+        if self.basis is None:
+            return P
+        P = P.copy()
+        P[:, 2] += self.basis[points] @ self.warp(x)
+        return P
+
     def board_poses(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        b = x[self.board_off :].reshape(self.F, 6)
+        b = x[self.board_off : self.warp_off].reshape(self.F, 6)
         T = np.tile(np.eye(4), (self.F, 1, 1))
         T[:, :3, :3] = _rot(b[:, :3])
         T[:, :3, 3] = b[:, 3:]
@@ -114,7 +134,7 @@ class _Problem:
     def project(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Predicted pixels (m, 2) of every observation."""
         Tb = self.board_poses(x)
-        X_ref = np.einsum("nij,nj->ni", Tb[self.frame, :3, :3], self.P[self.point]) + Tb[
+        X_ref = np.einsum("nij,nj->ni", Tb[self.frame, :3, :3], self.board_points(x, self.point)) + Tb[
             self.frame, :3, 3
         ]
         out = np.empty((self.cam.size, 2))
@@ -152,7 +172,7 @@ class _Problem:
 
         col = np.arange(self.n) if free is None else np.where(free, np.cumsum(free) - 1, -1)
         n_cols = self.n if free is None else int(free.sum())
-        b = x[self.board_off :].reshape(self.F, 6)
+        b = x[self.board_off : self.warp_off].reshape(self.F, 6)
         models = self.unpack_models(x)
         rows, cols, vals = [], [], []
         d_b = np.zeros((6, 6))
@@ -171,13 +191,19 @@ class _Problem:
                 d_c = np.zeros((6, 6))
                 d_b[:3, :3], d_b[:3, 3:], d_c[:3, :3], d_c[:3, 3:] = d[0], d[1], d[2], d[3]
                 d_b[3:, :3], d_b[3:, 3:], d_c[3:, :3], d_c[3:, 3:] = d[4], d[5], d[6], d[7]
-            _, d_int, d_r, d_t = project_with_jacobians(models[c], np.ravel(rv), np.ravel(tv), self.P[self.point[sel]])
+            pts = self.board_points(x, self.point[sel])
+            _, d_int, d_r, d_t = project_with_jacobians(models[c], np.ravel(rv), np.ravel(tv), pts)
             k = sel.size
             d_pose = np.concatenate([d_r, d_t], axis=2).reshape(2 * k, 6)
             blocks = [(np.arange(self.intr_off[c], self.intr_off[c + 1]), d_int.reshape(2 * k, -1)),
                       (self.board_off + 6 * f + np.arange(6), d_pose @ d_b)]  # fmt: skip
             if c != self.ref:
                 blocks.append((self.ext_off[c] + np.arange(6), d_pose @ d_c))
+            if self.basis is not None:
+                # dq/d(board z) = dq/d(p_cam) R_cam_board e_z, and dq/dp_cam = dq/dtvec
+                dz = d_t @ cv2.Rodrigues(np.ravel(rv))[0][:, 2]
+                Jw = (dz[:, :, None] * self.basis[self.point[sel]][:, None, :]).reshape(2 * k, 2)
+                blocks.append((self.warp_off + np.arange(2), Jw))
             for cc, v in blocks:
                 keep = col[cc] >= 0
                 if not keep.any():
@@ -188,26 +214,6 @@ class _Problem:
         return csr_matrix(
             (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * self.cam.size, n_cols)
         )
-
-    def sparsity(self) -> Any:
-        from scipy.sparse import lil_matrix
-
-        m = self.cam.size
-        S = lil_matrix((2 * m, self.n), dtype=np.int8)
-        rows = np.arange(m)
-        for c in range(self.C):
-            sel = rows[self.cam == c]
-            cols = np.arange(self.intr_off[c], self.intr_off[c + 1])
-            for r in (2 * sel, 2 * sel + 1):
-                S[np.repeat(r, cols.size), np.tile(cols, r.size)] = 1
-            if c != self.ref:
-                cols = np.arange(self.ext_off[c], self.ext_off[c] + 6)
-                for r in (2 * sel, 2 * sel + 1):
-                    S[np.repeat(r, 6), np.tile(cols, r.size)] = 1
-        bcols = self.board_off + 6 * self.frame[:, None] + np.arange(6)[None, :]
-        for k in (0, 1):
-            S[np.repeat(2 * rows + k, 6), bcols.ravel()] = 1
-        return S.tocsr()
 
 
 def _stack_observations(
@@ -243,6 +249,7 @@ def calibrate_rig(
     outlier_floor_px: float = 0.1,
     max_rounds: int = 10,
     uncertainty: str = "cluster",
+    board_warp: bool = False,
 ) -> RigCalibration:
     """Calibrate a rig of cameras that see one board, jointly.
 
@@ -283,6 +290,11 @@ def calibrate_rig(
         ``"iid"`` independent errors only. ``RigCalibration.uncertainty_method`` names it.
         Measured on left*/right*.jpg (13 pairs): baseline 1-sigma 0.039 mm i.i.d., 0.11 mm
         leave-one-pair-out jackknife.
+    board_warp : bool
+        Also estimate the board's flex, jointly with everything else: mrcal's two-parameter
+        ``calobject_warp`` (:func:`camoptics.calibration.solver.warp_basis` over the board's outer
+        corners), one deformation for every frame and camera; ``RigCalibration.board_warp_m``
+        and its 1-sigma.
 
     Returns
     -------
@@ -367,7 +379,12 @@ def calibrate_rig(
 
     # 3. joint bundle adjustment with outlier rejection
     ci, fi, pi, ob = _stack_observations(cams, keys)
-    prob = _Problem(models, ref, keys, P, ci, fi, pi, ob)
+    basis = None
+    if board_warp:
+        from camoptics.calibration.solver import board_extent, warp_basis
+
+        basis = warp_basis(P, board_extent([P]))
+    prob = _Problem(models, ref, keys, P, ci, fi, pi, ob, basis)
     x = prob.pack(models, T_cam_ref, T_ref_board)  # type: ignore[arg-type]
     fixed = np.zeros(prob.n, dtype=bool)
     for c, it in enumerate(inits):
@@ -449,6 +466,8 @@ def _stds(prob: _Problem, x: NDArray[np.float64], cov: NDArray[np.float64]) -> d
     T_cam_ref, and every baseline (m)."""
     out: dict[str, Any] = {"intrinsics": [], "rotation": [], "translation": [], "baseline": {}}
     io = prob.intr_off
+    d = np.diag(cov)
+    out["warp"] = np.sqrt(np.clip(d[prob.warp_off : prob.warp_off + 2], 0, None)) if prob.basis is not None else None
     for c in range(prob.C):
         out["intrinsics"].append(np.sqrt(np.clip(np.diag(cov)[io[c] : io[c + 1]], 0, None)))
         if c == prob.ref:
@@ -474,6 +493,7 @@ def _max_stds(stds: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "rotation": [np.maximum(p, q) for p, q in zip(best["rotation"], s["rotation"], strict=True)],
             "translation": [np.maximum(p, q) for p, q in zip(best["translation"], s["translation"], strict=True)],
             "baseline": {k: max(v, s["baseline"][k]) for k, v in best["baseline"].items()},
+            "warp": None if best.get("warp") is None else np.maximum(best["warp"], s["warp"]),
         }
     return best
 
@@ -503,6 +523,7 @@ def _jackknife_stds(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.boo
             vals += [np.degrees(_rvec(dR)[0]), xf[o + 3 : o + 6]]
         vals.append(np.array([float(np.linalg.norm(_centre(prob, xf, a) - _centre(prob, xf, b)))
                               for a in range(prob.C) for b in range(a + 1, prob.C)]))  # fmt: skip
+        vals.append(prob.warp(xf))
         reps.append(np.concatenate(vals))
     prob.set_observations(cam, frame, point, obs)
     R = np.array(reps)
@@ -525,6 +546,7 @@ def _jackknife_stds(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.boo
         for b in range(a + 1, prob.C):
             out["baseline"][(a, b)] = float(sd[k])
             k += 1
+    out["warp"] = sd[k : k + 2] if prob.basis is not None else None
     return out
 
 
@@ -620,6 +642,7 @@ def _result(
             if baseline_robust:
                 base_rob[key] = baseline_robust[(a, b)]
     Tb = prob.board_poses(x)
+    warp = stds.get("warp")
     return RigCalibration(
         cameras=tuple(out),
         reference=prob.ref,
@@ -634,6 +657,8 @@ def _result(
         uncertainty_method=method,
         baseline_std_iid_m=base_iid,
         baseline_std_robust_m=base_rob,
+        board_warp_m=None if prob.basis is None else (float(prob.warp(x)[0]), float(prob.warp(x)[1])),
+        board_warp_std_m=None if warp is None else (float(warp[0]), float(warp[1])),
     )
 
 

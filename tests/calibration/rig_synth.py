@@ -38,11 +38,17 @@ def board_points(cols: int = 9, rows: int = 6, square: float = 0.04) -> np.ndarr
 
 def simulate(
     models, T_cam_ref, names, *, n_frames=40, noise_px=0.2, seed=1, partial=False,
-    cols=9, rows=6, square=0.04,
+    cols=9, rows=6, square=0.04, warp=(0.0, 0.0),
 ):
-    """CameraObservations for every camera and the true board poses ``T_ref_board``."""
+    """CameraObservations for every camera and the true board poses ``T_ref_board``; ``warp``
+    bends the observed board (mrcal's two-parameter flex, metres at the centre) while the
+    returned object points stay flat."""
+    from camoptics.calibration.solver import board_extent, warp_basis
+
     rng = np.random.default_rng(seed)
     P = board_points(cols, rows, square)
+    P_seen = P.copy()
+    P_seen[:, 2] += warp_basis(P, board_extent([P])) @ np.asarray(warp, float)
     centre = P.mean(axis=0)
     views = [dict() for _ in models]
     T_ref_board = {}
@@ -63,7 +69,7 @@ def simulate(
         seen = 0
         obs_f = []
         for m, Tc in zip(models, T_cam_ref, strict=True):
-            X = (Tc @ Tb)[:3, :3] @ P.T + (Tc @ Tb)[:3, 3:4]
+            X = (Tc @ Tb)[:3, :3] @ P_seen.T + (Tc @ Tb)[:3, 3:4]
             X = X.T
             ang = np.degrees(np.arctan2(np.hypot(X[:, 0], X[:, 1]), X[:, 2]))
             px = m.project(X)

@@ -281,3 +281,26 @@ def test_opencv_samples_baseline_sigma_allows_for_correlated_errors(opencv_stere
     sd = rig.baseline_std_m["left-right"]
     assert jk / 1.5 <= sd <= 1.5 * jk, (sd, jk)
     assert sd > 2 * rig.baseline_std_iid_m["left-right"]
+
+
+def test_board_warp_is_estimated_jointly(tmp_path):
+    """A board bowed 1.0 mm along x and -0.5 mm along y (mrcal's two-parameter flex), seen by
+    the three-camera rig: the joint solve recovers it within 3 sigma (sigma under 0.05 mm), the
+    RMS drops to the 0.1 px noise (0.141 px per point), and the rig file keeps it."""
+    from camoptics.calibration.formats.rig import load_rig, save_rig
+
+    models, T, names = three_camera_rig()
+    cams, P, _ = simulate(models, T, names, n_frames=24, noise_px=0.1, seed=3, warp=(1e-3, -5e-4))
+    rig = calibrate_rig(cams, P, board_warp=True)
+    w, sd = np.array(rig.board_warp_m), np.array(rig.board_warp_std_m)
+    assert np.all(np.abs(w - [1e-3, -5e-4]) < 3 * sd), (w, sd)
+    assert np.all(sd < 5e-5)
+    assert rig.rms_px < 0.15
+    flat = calibrate_rig(cams, P)
+    assert flat.board_warp_m is None and flat.rms_px > rig.rms_px + 0.03
+    for (dR, dt), Tt in zip(_errors(rig, T)[1:], T[1:], strict=True):
+        assert np.linalg.norm(dR) < 0.05 and np.linalg.norm(dt) < 0.002 * np.linalg.norm(Tt[:3, 3])
+    back = RigCalibration.from_dict(json.loads(json.dumps(rig.to_dict())))
+    assert back.board_warp_m == rig.board_warp_m and back.board_warp_std_m == rig.board_warp_std_m
+    f = save_rig(tmp_path / "rig.yaml", rig)
+    np.testing.assert_allclose(load_rig(f).board_warp_m, rig.board_warp_m, rtol=1e-9)
