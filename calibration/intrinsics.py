@@ -4,8 +4,9 @@ The solve is OpenCV's (``cv2.calibrateCameraExtended`` for the pinhole family,
 ``cv2.fisheye.calibrate`` for Kannala-Brandt) wrapped in what the usual script lacks:
 
 - **outlier rejection** on by default: points whose residual lies far outside the residual
-  distribution (robust sigma from the median absolute residual) are dropped and the camera is
-  re-solved, iteratively; each rejected point is reported with its residual and the threshold.
+  distribution (mrcal's rule: beyond 4 sigma per coordinate once one is beyond 5 sigma) are
+  dropped and the camera is re-solved, iteratively; each rejected point is reported with its
+  residual and the threshold.
   ``outlier_rejection=False`` reproduces plain OpenCV;
 - a **robust fisheye initialisation**: the equidistant seed ``f0 = min(w, h) / pi`` with the
   principal point at the image centre, where ``cv2.fisheye.calibrate``'s own initialisation
@@ -459,9 +460,10 @@ def _free_params(model: CameraModel, fixed: Sequence[str], fix_aspect: bool) -> 
     return names
 
 
-#: Smallest noise (px per coordinate) the prior is weighed against (mrcal 2.5's
-#: ``nominal_pixel_error``; see ``_refine``).
+#: Smallest noise (px per coordinate) the splined model's smoothness prior is weighed against
+#: (mrcal 2.5's ``nominal_pixel_error``; see ``_refine``).
 PRIOR_NOISE_FLOOR_PX = 0.1
+
 
 #: Default control points (Nx, Ny) of the splined model (see ``calibrate``).
 SPLINE_KNOTS = (12, 9)
@@ -490,11 +492,14 @@ def _refine(
 
     sigma = _robust_sigma(_residuals(cam, s, obj, img, extent))
     spec = None
-    if prior_spec is not None:
-        # the prior is weighed against the data as if the noise were at least mrcal's nominal
-        # 0.1 px: detectors' systematic corner errors do not shrink with the noise, and on
-        # clean corners they, not the noise, would otherwise decide the extrapolation
+    if prior_spec is not None and cam.is_splined:
+        # the spline's smoothness prior is weighed against the data as if the noise were at least
+        # mrcal's nominal 0.1 px (a penalty, as mrcal's: clean corners would otherwise let the
+        # control grid follow the detector's systematic errors)
         spec = {**prior_spec, "scale": sigma / max(sigma, PRIOR_NOISE_FLOOR_PX)}
+    elif prior_spec is not None:
+        # a prior on the lens, whatever the corner noise: each coefficient ~ N(0, sigma_k^2)
+        spec = {**prior_spec, "scale": 1.0}
     prior = None if spec is None else distortion_prior(cam, **spec)
     r = refine(
         cam, np.array(s.rvecs), np.array(s.tvecs), obj, img,
@@ -502,7 +507,7 @@ def _refine(
         prior=prior, sigma_px=sigma, warp=warp, warp_m=s.warp, extent=extent,
     )  # fmt: skip
     out = _Solve(r.model.K.copy(), r.model.dist.copy(), list(r.rvecs), list(r.tvecs), r.warp_m)
-    return out, r.model, spec
+    return out, r.model, None if prior is None else dict(prior.spec)
 
 
 def _parameter_covariance(
@@ -541,7 +546,8 @@ def _spline_start(
     fov_deg: int | None,
 ) -> tuple[_Solve, CameraModel]:
     """A splined model that reproduces the better of an opencv5 and a fisheye fit, with that
-    fit's poses (:func:`camoptics.calibration.splined.fit_to_model`)."""
+    fit's poses (:func:`camoptics.calibration.splined.fit_to_model`); its control values become
+    the centre of the spline's prior (``state["spline_center"]``)."""
     import cv2
 
     from camoptics.calibration.splined import config_for, field_angle, fit_to_model
@@ -574,6 +580,11 @@ def _spline_start(
         cfg = config_for(base, np.concatenate(img), knots, fov_deg)
         state["cfg"] = cfg
     cam = fit_to_model(base, cfg, max_angle=field_angle(base, np.concatenate(img)))
+    if "spline_center" not in state:
+        # the smoothness prior's centre: this parametric fit (within the observed field), so that
+        # the prior pulls towards the lens the data show, not towards the plain stereographic
+        # projection (a 180-degree fisheye is 0.4 normalised units away from it at its edge)
+        state["spline_center"] = (cam.dist.copy(), base.lens_model)
     return _Solve(cam.K.copy(), cam.dist.copy(), s0.rvecs, s0.tvecs), cam
 
 
@@ -589,7 +600,7 @@ def calibrate(
     max_iterations: int = 20,
     fix_aspect_ratio: bool = False,
     min_views: int = 3,
-    regularization: bool | float = False,
+    regularization: bool | float = True,
     board_warp: bool = False,
     spline_knots: tuple[int, int] = SPLINE_KNOTS,
     spline_fov_deg: int | None = None,
@@ -612,22 +623,29 @@ def calibrate(
         ``(width, height)`` px; default the most common size among the views (views of another
         size are skipped by name).
     outlier_rejection : bool
-        Iteratively drop points with a residual above ``max(outlier_sigma * sigma,
-        outlier_floor_px)`` and re-solve; ``sigma`` is the robust per-point residual scale
-        (1.4826 x median absolute coordinate residual x sqrt(2)). ``False``: plain OpenCV.
+        mrcal's rule: ``sigma`` is the RMS per coordinate of the inlier residuals; while a
+        coordinate lies beyond ``max((outlier_sigma + 1) sigma, outlier_floor_px)``, drop every
+        point with a coordinate beyond ``max(outlier_sigma sigma, outlier_floor_px)`` and re-solve.
+        On the tutorial corners of left*.jpg it drops mrcal 2.2's 18 points (the old rule, a
+        robust per-point sigma, dropped 13); the K-fold cross-validated RMS of every real set
+        moved by under 0.2 %. ``False``: plain OpenCV.
     fix_aspect_ratio : bool
         Keep fx = fy (OpenCV's CALIB_FIX_ASPECT_RATIO).
     min_views : int
         Fewest views accepted.
     regularization : bool or float
-        Solve with a Gaussian prior on the distortion terms and the principal point
-        (:func:`camoptics.calibration.solver.distortion_prior`; a float sets the coefficients' 1-sigma)
-        and report the posterior covariance. Where the data constrain the lens, the prior moves
-        nothing measurable; where they do not (boards only in the image centre), it keeps the
-        extrapolation to the corners sane and its uncertainty honest. Off by default (see
-        :mod:`camoptics.calibration.solver` for the measurements); the splined model is always
-        regularised (its smoothness prior is part of the model). Without it, and without
-        ``board_warp``, the solve is OpenCV's (``outlier_rejection=False``: plain OpenCV).
+        Solve with a Gaussian prior on the distortion terms (each coefficient ~ N(0, s^2), s =
+        :data:`camoptics.calibration.solver.DISTORTION_PRIOR_SIGMA` = 0.1, or the float given; the
+        rational denominator terms five times tighter) and on the principal point (image centre
+        +- 10 % of the width): the posterior mode. On by default: it keeps the extrapolation beyond
+        the data sane (boards only in the image centre: 1.9-3.6 px median worst-point error over
+        six renders instead of 19-24 px, and no 300 px failures), moves the focal length of
+        well-spread data by under 0.01 % and the cross-validated error of the real sets by under
+        1 % (:mod:`camoptics.calibration.solver` has the measurements). The shrinkage it brings is in
+        the reported projection uncertainty
+        (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`). ``False``: no prior
+        (without ``board_warp`` and with ``outlier_rejection=False`` the solve is plain OpenCV's);
+        the splined model is always regularised (its smoothness prior is part of the model).
     board_warp : bool
         Also estimate the board's flex (mrcal's two-parameter ``calobject_warp``, metres at the
         board centre; ``Calibration.board_warp_m``).
@@ -745,8 +763,12 @@ def calibrate(
             s = _solve_pinhole(o_, i_, size, model, fixed, fix_aspect_ratio)
             cam0 = CameraModel(size, s.K, s.dist, model)
         if refining:
+            spec = prior_spec
+            if splined and prior_spec is not None and "spline_center" in nonlocal_state:
+                c0, lens0 = nonlocal_state["spline_center"]
+                spec = {**prior_spec, "spline_center": c0, "spline_center_from": lens0}
             s, cam0, nonlocal_state["prior"] = _refine(
-                cam0, s, o_, i_, fixed, fix_aspect_ratio, prior_spec, board_warp, extent
+                cam0, s, o_, i_, fixed, fix_aspect_ratio, spec, board_warp, extent
             )
         nonlocal_state["poses"] = {k: (r, t) for k, r, t in zip(use, s.rvecs, s.tvecs, strict=True)}
         return s, cam0, fixed
@@ -793,16 +815,17 @@ def calibrate(
                 cam, s, [obj[k][masks[k]] for k in use], [img[k][masks[k]] for k in use], extent
             )
             allr = np.concatenate(res)
-            sigma = 1.4826 * float(np.median(np.abs(allr))) * math.sqrt(2)
-            thr = max(outlier_sigma * sigma, outlier_floor_px)
-            # drop only the worst cluster per iteration: one blunder drags its view's pose, and
-            # its neighbours' residuals recover once it is gone
-            worst = float(np.max(np.linalg.norm(allr, axis=1)))
-            cut = max(thr, 0.5 * worst)
+            # mrcal's rule (markOutliers): sigma is the RMS per coordinate of the inliers; when a
+            # coordinate lies beyond (outlier_sigma + 1) sigma, every point with a coordinate
+            # beyond outlier_sigma sigma goes, and the camera is re-solved
+            sig_c = float(np.sqrt(np.mean(allr**2)))
+            if not np.any(np.abs(allr) > max((outlier_sigma + 1) * sig_c, outlier_floor_px)):
+                break
+            thr = max(outlier_sigma * sig_c, outlier_floor_px)
             n_new = 0
             for k, r in zip(use, res, strict=True):
                 norm = np.linalg.norm(r, axis=1)
-                bad = np.flatnonzero(norm > cut)
+                bad = np.flatnonzero(np.max(np.abs(r), axis=1) > thr)
                 if bad.size == 0:
                     continue
                 where = np.flatnonzero(masks[k])[bad]
@@ -812,8 +835,8 @@ def calibrate(
                             obs[k].name,
                             int(ids[k][j]),
                             float(nb),
-                            f"residual {nb:.3f} px > {thr:.3f} px "
-                            f"({outlier_sigma:g} x robust sigma {sigma:.3f} px), "
+                            f"residual {nb:.3f} px: a coordinate beyond {thr:.3f} px "
+                            f"({outlier_sigma:g} x the RMS {sig_c:.3f} px per coordinate), "
                             f"iteration {it}",
                         )
                     )

@@ -34,7 +34,9 @@ predicts held-out views better by more than 5 % in mean square at more than 3 st
 or when the halves differ more than 3x their predicted 1-sigma where the data is; ``overfit``
 when the simpler model predicts held-out views better at more than 3 standard errors; otherwise
 ``adequate``. A held term the data cannot pin down, and a significant residual pattern (p <
-1e-6), are reported as *risks*. Measured (``z`` of the held k3, half-vs-half ratio):
+1e-6), are reported as *risks*. Measured (``z`` of the held k3, half-vs-half ratio; measured
+before the solve was regularised by default: the ChArUco row is ``--no-regularize``, which fixes
+k3 for their small boards; with the default prior k3 is free there and nothing is held):
 
 =========================================  ==========  ==============  ===================
 set                                        model       evidence        verdict
@@ -45,7 +47,7 @@ left*.jpg, right*.jpg (default corners)    opencv5     ratio 0.17, 1.9 adequate
 left*.jpg, tutorial corners                opencv4     z 1.2           adequate, k3 risk
 dyfcalid fisheye set                       fisheye     ratio 1.4       adequate
 the same set                               opencv5     ratio 9.6       too_simple
-ChArUco videos cam_0..cam_3 (k3 held)      opencv5     z 0.2-2.3       adequate, k3 risk
+ChArUco videos cam_0..cam_3, k3 held       opencv5     z 0.2-2.3       adequate, k3 risk
 =========================================  ==========  ==============  ===================
 
 References
@@ -825,8 +827,9 @@ def _check_model(
             risks.append(
                 f"{', '.join(t.name for t in held.terms)} {'is' if one else 'are'} held at "
                 f"{', '.join(f'{t.held_at:g}' for t in held.terms)}, but the data cannot pin {it} down "
-                f"({names}): " + "; ".join(parts) + f"; the uncertainty reported assumes the held "
-                f"value{'' if one else 's'} exact"
+                f"({names}): " + "; ".join(parts) + f"; the calibration's own covariance assumes the held "
+                f"value{'' if one else 's'} exact (camoptics calibrate's projection uncertainty frees "
+                f"{it}: uncertainty_includes)"
             )
 
     # 2. cross-validated gain of a richer model, loss to a simpler one

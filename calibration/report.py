@@ -308,10 +308,14 @@ def report_for_calibration(path: str | os.PathLike[str], calibration: Any, obser
     """:func:`write_report` for a ``Calibration`` from :func:`camoptics.calibration.intrinsics.calibrate` and its
     observations; computes the covariance and the coverage advice unless given in ``kwargs``."""
     from camoptics.calibration.coverage import assess
-    from camoptics.calibration.uncertainty import calibration_covariance, calibration_primitives, uncertainty_summary
+    from camoptics.calibration.uncertainty import (
+        calibration_primitives,
+        covariance_with_model_error,
+        uncertainty_summary,
+    )
 
     model, rv, tv, objs, imgs, masks = calibration_primitives(calibration, observations)
-    cov = kwargs.pop("covariance", None) or calibration_covariance(calibration, observations)
+    cov = kwargs.pop("covariance", None) or covariance_with_model_error(calibration, observations)[0]
     coverage = kwargs.pop("coverage", None) or assess(
         model, rv, tv, objs, imgs, masks, view_names=list(calibration.view_names),
         uncertainty_px=uncertainty_summary(cov))
@@ -399,11 +403,21 @@ def calibration_trust(
     """
     from camoptics.calibration.coverage import assess, compare_lens_models
     from camoptics.calibration.crossval import cross_validate_calibration
-    from camoptics.calibration.uncertainty import calibration_covariance, calibration_primitives, uncertainty_summary
+    from camoptics.calibration.uncertainty import (
+        calibration_covariance,
+        calibration_primitives,
+        covariance_with_model_error,
+        uncertainty_summary,
+    )
 
     model, rv, tv, objs, imgs, masks = calibration_primitives(calibration, observations)
-    cov = calibration_covariance(calibration, observations, dof_correction=dof_correction)
+    # the reported uncertainty frees what the solve held or shrank (covariance_with_model_error);
+    # the model check compares the held terms' shift with the calibration's own covariance
+    cov, unc_info = covariance_with_model_error(calibration, observations, dof_correction=dof_correction)
     unc = uncertainty_summary(cov, distance=distance)
+    changed = unc_info["shift_px"] is not None
+    own_cov = calibration_covariance(calibration, observations, dof_correction=dof_correction) if changed else cov
+    own_unc = uncertainty_summary(own_cov, distance=distance) if changed else unc
     from camoptics.calibration.imagecircle import describe_valid_region, point_status, valid_region
     from camoptics.calibration.uncertainty import named_pixels
 
@@ -414,7 +428,8 @@ def calibration_trust(
                                     circle=image_circle)  # fmt: skip
     out: dict[str, Any] = {
         "projection_uncertainty_px": unc,
-        "intrinsics_std": cov.intrinsics_std,
+        "uncertainty_includes": {**unc_info, "held_exact_px": {k: own_unc[k] for k in own_unc if k != "grid"}},
+        "intrinsics_std": own_cov.intrinsics_std,
         "observation_sigma_px": cov.sigma_px,
         "coverage": assessment.to_dict(),
         "valid_region": region,
@@ -451,7 +466,7 @@ def calibration_trust(
     if model_check:
         from camoptics.calibration.modelcheck import check_model
 
-        mc = check_model(calibration, observations, uncertainty_px=unc, cross_validation=cv)
+        mc = check_model(calibration, observations, uncertainty_px=own_unc, cross_validation=cv)
         out["model_check"] = mc.to_dict()
         extra["Model check"] = mc.verdict + "".join(f"; {r}" for r in mc.reasons)
         for i, r in enumerate(mc.risks):

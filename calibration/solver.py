@@ -24,19 +24,80 @@ The priors (:func:`distortion_prior`):
   regularisation: tangential ten times harder, which removes curl from the correction field), a
   smoothness penalty on the second differences of the control grid along x and y (a discrete
   thin-plate energy: in data-free regions the field continues as a plane instead of wiggling),
-  and the same principal-point term.
+  and the same principal-point term. Both the magnitude and the smoothness terms are centred on
+  the parametric fit the solve starts from (``spline_center``; mrcal centres them on zero, the
+  plain stereographic projection). Measured on the real sets, cross-validation of two halves of
+  the views (even / odd), default 12 x 9 knots: on the dyfcalid fisheye (1280 x 1024, ~180 deg)
+  the zero-centred prior ends at RMS 0.909 px with 101 outliers and halves 42 px apart inside
+  the data (10x their predicted sigma); centred, RMS 0.251 px (fisheye model: 0.256), no
+  outliers, halves 1.85 px apart (median inside 95 % of the image circle; p95 5.8, max 21 px;
+  1.5x the predicted sigma), against the fisheye model's 0.79 px (p95 4.3, max 9.9): ten images
+  do not pin down 216 control values as well as the four terms of a model that fits the lens.
+  On left*.jpg the halves differ by at most 5.4 px at the corners (opencv5: 7.9 px), within 1.7
+  predicted sigma. The smoothness 1-sigma is 0.005 (0.01 gave the same on dyfcalid, 1.1 sigma,
+  but 8.3 px at a corner of left*.jpg; 0.02: 11.3 px; centring only the magnitude or only the
+  smoothness term: 25 and 17 px inside the dyfcalid data).
 
-Why the prior is off by default (``calibrate(regularization=False)``), measured with renders of
-:mod:`camoptics.calibration.synthetic` (12 views, boards inside the central 60 % of the width and
-height, SB corners, max true projection error over a 16 x 12 grid / share of it inside 3 sigma):
-the sample camera (k3 = -0.01), seeds 1-4: unregularised 4.8 / 43 / 2.3 / 289 px (coverage 1.00 /
-0.94 / 1.00 / 0.66), regularised 4.4 / 1.3 / 0.5 / 10.6 px (all 1.00); a lens with k3 = 0.25:
-39 / 18 / 41 / 39 px (0.62 / 1.00 / 0.70 / 0.70) against 5.7 / 44 / 37 / 33 px (1.00 / 0.84 /
-1.00 / 1.00); a lens with k3 = 0 (seed 1): 0.8 px against 35 px; boards spread over the image
-(k3 = 0.25, 3 seeds): 0.8 / 0.6 / 1.4 px against 1.4 / 0.8 / 4.6 px. The prior makes the
-uncertainty honest where the data do not constrain the corners, but it is not the best or
-within 5 % of the best on every set, so it is an option. mrcal 2.2's defaults on the k3 = 0.25
-sets: 28-47 px, covering 42-69 % of the grid.
+How mrcal scales its regularisation (``mrcal.c``, ``optimizer_callback``): a fixed penalty,
+residual ``0.1 k_j`` per distortion coefficient (``nominal_pixel_error / nominal_err`` with 0.1 px
+and 1), five times harder for the rational denominator, ``0.1 (c - c_centre) / (0.1 W)`` for the
+principal point, against data residuals in pixels. As a prior that is ``k_j ~ N(0, (10 sigma)^2)``
+with ``sigma`` the corner noise: the cleaner the corners, the tighter the prior (0.2 at the 0.02 px
+of clean renders, 1-2 on real sets). mrcal's uncertainty then propagates only the corner noise
+(the sandwich ``(J^T J)^-1 J_obs^T J_obs (J^T J)^-1``, ``mrcal.projection_uncertainty``), not the
+bias the penalty brings. Here the prior is a prior on the lens, the same whatever the noise,
+``k_j ~ N(0, s^2)`` with ``s =`` :data:`DISTORTION_PRIOR_SIGMA` = 0.1, and the reported
+uncertainty is the mean square error of the estimate under a weak prior ``N(0, 0.5^2)``
+(:data:`UNCERTAINTY_PRIOR_SIGMA`; :func:`camoptics.calibration.uncertainty.covariance_with_model_error`):
+that posterior's covariance plus the squared shift between its solution and the reported one, so
+the shrinkage is part of the error bars.
+
+Measured (``calibrate`` defaults otherwise). Renders of :mod:`camoptics.calibration.synthetic` made
+for the measurement (12 views of a 9x6 20 mm board, SB corners, blur 0.7 px, noise 1 grey level,
+vignetting 0.25): true projection error at the worst point of a 16 x 12 grid over the image,
+after the mean-frames mapping, median / max over the seeds, px. "Exact" re-solves the same poses
+from the exact projections plus 0.02 px i.i.d. noise (the detector's measured error on these
+renders: RMS 0.020 px per coordinate, mean 0.0005 px), which separates the detector from the
+model's extrapolation: the two agree in size, so the failures are extrapolation, not detection.
+
+=====================================  =========  =========  =========  =========  =========  =========
+set (lens)                             no prior   s 0.05     s 0.1      s 0.25     s 0.5      mrcal-like
+=====================================  =========  =========  =========  =========  =========  =========
+centre 60 %, 6 seeds, k3 -0.01          24 / 334   1.9 / 4.1  3.6 / 10   5.2 / 17   8.3 / 31   5.1 / 16
+  the same poses, exact corners         10 / 187   5.2 / 13   2.2 / 13   4.0 / 14   7.4 / 22   3.1 / 14
+centre 60 %, 6 seeds, k3 0.25           39 / 44    41 / 47    39 / 46    35 / 55    32 / 82    33 / 52
+  the same poses, exact corners         47 / 57    47 / 57    47 / 58    50 / 63    50 / 74    49 / 60
+centre 60 %, 6 seeds, k3 0              19 / 321   1.9 / 5.2  2.4 / 8.2  4.8 / 13   8.9 / 29   4.7 / 13
+  the same poses, exact corners         7.1 / 132  4.4 / 12   1.8 / 11   3.6 / 12   5.8 / 20   2.8 / 12
+spread over the image, 3 seeds, -0.01   1.6 / 3.9  1.7 / 2.8  1.6 / 3.3  1.6 / 3.8  1.6 / 3.9
+  k3 0.25                               0.8 / 1.4  3.2 / 11   1.4 / 4.5  0.9 / 2.0  0.8 / 1.6
+  k3 0                                  3.6 / 5.1  0.3 / 0.3  1.8 / 2.1  3.2 / 4.3  3.5 / 4.9
+=====================================  =========  =========  =========  =========  =========  =========
+
+("no prior" is the old default, which fixes k3 at 0 when the boards cover under 25 % of the
+image and leaves it free above: the 300 px failures are sets at 25-26 %. "mrcal-like" is
+``N(0, (10 sigma)^2)``.) The focal length of the spread renders is within 0.025 % of the truth
+with every setting. Real sets, K-fold (10 folds over views) cross-validated RMS on held-out views
+(px): left*.jpg 0.1806 / 0.1804 / 0.1804 / 0.1805 / 0.1806, right*.jpg 0.1879 / 0.1878 /
+0.1878 / 0.1879 / 0.1879, ChArUco videos cam_0 0.1493 / 0.1495 / 0.1494 / 0.2426 / 0.2426 (one
+held-out view beyond the others' field: a free k3 extrapolates to it 1.76 px off), cam_1 0.1661 /
+0.1663 / 0.1662 / - / 0.1661, cam_2 0.1792 / 0.1788 / 0.1788 / - / 0.1791, cam_3 0.1809 / 0.1823
+/ 0.1817 / - / 0.1810, the dyfcalid fisheye 0.2825 with every setting.
+
+No setting is the best or within 5 % of the best on every set: a prior centred on zero helps
+every lens whose higher terms are small and costs the lens whose k3 is large (0.25 here, as
+OpenCV's fit of left*.jpg's tutorial corners), most where the data are good enough to see it.
+``s = 0.1`` is the default: it never fails by hundreds of pixels, is within 1 % of the best on
+every real set (0.4 % on cam_3), and its worst loss (a factor 6 on the spread k3 = 0 renders,
+1.8 against 0.3 px; a factor 1.75 on the spread k3 = 0.25 ones) is smaller than the worst loss
+of the others (no prior: 13x; 0.05: 4-8x; 0.25: 11x). The 5 px line of issue 19 ("true error <=
+5 px everywhere on centre-only renders") is met by ``s = 0.1`` on 4 of 6 seeds of the k3 = -0.01
+lens and 5 of 6 of the k3 = 0 lens; on the k3 = 0.25 lens by nothing (mrcal 2.2's defaults:
+28-47 px): with boards in the central 60 % the data determine k3 to +-0.145 even from exact
+corners (12 noise draws: z-scores of mean 0.19, spread 0.98), which is +-40 px at the corners.
+The reported uncertainty covers the truth within 3 sigma at >= 95 % of the grid on every
+centre-only set above (exact and detected corners, 36 sets, 95-100 %), where the estimate's own
+posterior covariance covers 62-100 % on the k3 = 0.25 lens.
 
 The board warp is mrcal's two-parameter flex: the board's z in its own frame is
 ``w_x 4 x_r (1 - x_r) + w_y 4 y_r (1 - y_r)`` with ``x_r, y_r`` in ``[0, 1]`` across the outer
@@ -71,6 +132,7 @@ from camoptics.calibration.models import CameraModel
 
 __all__ = [
     "DISTORTION_PRIOR_SIGMA",
+    "UNCERTAINTY_PRIOR_SIGMA",
     "Prior",
     "RefineResult",
     "board_extent",
@@ -81,8 +143,12 @@ __all__ = [
     "warped",
 ]
 
-#: Prior 1-sigma of each distortion coefficient (dimensionless; see :func:`distortion_prior`).
-DISTORTION_PRIOR_SIGMA = 0.5
+#: Prior 1-sigma of each distortion coefficient in the solve (dimensionless; see
+#: :func:`distortion_prior` and the measurements in the module docstring).
+DISTORTION_PRIOR_SIGMA = 0.1
+#: 1-sigma of each distortion coefficient in the weak prior of the reported uncertainty
+#: (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`).
+UNCERTAINTY_PRIOR_SIGMA = 0.5
 #: Prior 1-sigma of the principal point about the image centre, as a fraction of the width.
 CENTER_PRIOR_FRACTION = 0.1
 
@@ -116,7 +182,9 @@ def distortion_prior(
     coefficient_sigma: float = DISTORTION_PRIOR_SIGMA,
     center_fraction: float = CENTER_PRIOR_FRACTION,
     spline_sigma: float = 0.1,
-    spline_curvature_sigma: float = 0.01,
+    spline_curvature_sigma: float = 0.005,
+    spline_center: ArrayLike | None = None,
+    spline_center_from: str | None = None,
     scale: float = 1.0,
 ) -> Prior:
     """The regularisation of ``model``'s intrinsics as a Gaussian prior.
@@ -136,6 +204,12 @@ def distortion_prior(
         stereographic units; times fx gives pixels); the tangential part gets a tenth.
     spline_curvature_sigma : float
         Splined model: 1-sigma of each second difference of the control grid along x and y.
+    spline_center : array_like, optional
+        Splined model: the control values the prior is centred on (the magnitude and the
+        smoothness terms penalise ``c - spline_center``); default zero, mrcal's choice (the
+        plain stereographic projection).
+    spline_center_from : str, optional
+        What ``spline_center`` is (recorded in ``spec`` only).
     scale : float
         Multiplies every 1-sigma above (the calibration's noise-floor weighting).
 
@@ -190,12 +264,22 @@ def distortion_prior(
                         r[col(ix, iy - 1, k)] = r[col(ix, iy + 1, k)] = 1.0 / spline_curvature_sigma
                         r[col(ix, iy, k)] = -2.0 / spline_curvature_sigma
                         rows.append(r)
+        n_core = len(b)
         b += [0.0] * (len(rows) - len(b))
+        if spline_center is not None:
+            c0 = np.asarray(spline_center, dtype=np.float64).ravel()
+            if c0.size != P - 4:
+                raise ValueError(f"expected {P - 4} spline control values for spline_center, got {c0.size}")
+            Ls = np.array(rows[n_core:])
+            b[n_core:] = (Ls[:, 4:] @ c0).tolist()
         spec = {
             "center_fraction": center_fraction,
             "spline_sigma": spline_sigma,
             "spline_curvature_sigma": spline_curvature_sigma,
         }
+        if spline_center is not None:
+            spec["spline_center"] = np.asarray(spline_center, dtype=np.float64).ravel().tolist()
+            spec["spline_center_from"] = spline_center_from
     else:
         if coefficient_sigma > 0:
             for j, name in enumerate(model.coefficient_names):

@@ -19,6 +19,12 @@ corners through the calibration solve to the *projection* of a fixed point, as m
 
 At infinity (the default) only the rotations act and the averaged vector is a direction.
 
+What ``camoptics calibrate`` reports is :func:`covariance_with_model_error`: the covariance of
+the estimate when the terms it held fixed and the shrinkage of its default prior are errors to
+be counted, not facts (the held terms freed and the solve repeated under a weak prior; its
+posterior covariance plus the squared shift to its solution). Without held terms or a tight
+prior it is :func:`parameter_covariance` itself.
+
 Everything depends only on primitives (a :class:`~camoptics.calibration.models.CameraModel`, per-view
 ``rvecs``/``tvecs``, object and image points, inlier masks); :func:`calibration_covariance`
 adapts a solver's ``Calibration`` object.
@@ -56,6 +62,7 @@ __all__ = [
     "ParameterCovariance",
     "calibration_covariance",
     "calibration_primitives",
+    "covariance_with_model_error",
     "named_pixels",
     "parameter_covariance",
     "project_with_jacobians",
@@ -826,3 +833,118 @@ def calibration_primitives(
     imgs = [np.asarray(o.image_points, np.float64) for o in used]
     masks = [np.asarray(m, bool) for m in calibration.inliers]
     return calibration.model, rvecs, tvecs, objs, imgs, masks
+
+
+# --------------------------------------------------------------------------------------------
+# The reported uncertainty: held terms and the estimate's own prior included
+
+
+def covariance_with_model_error(
+    calibration: Any,
+    observations: Sequence[Any],
+    *,
+    prior_sigma: float | None = None,
+    dof_correction: bool = True,
+) -> tuple[ParameterCovariance, dict[str, Any]]:
+    """The covariance behind the reported projection uncertainty: the spread of the estimate
+    *and* the error of what the solve held or shrank.
+
+    A calibration's estimate may hold terms at fixed values (``k3`` of ``opencv4``, terms fixed
+    because the distortion folded) or shrink them with a tight prior
+    (:data:`camoptics.calibration.solver.DISTORTION_PRIOR_SIGMA`, the default: it predicts best where
+    the data end). Its own covariance then treats the held terms as exact and the tight prior
+    as the truth about lenses. Here every held term is freed and the calibration is re-solved
+    under a weakly informative prior (each coefficient ``~ N(0, prior_sigma^2)``, default
+    :data:`camoptics.calibration.solver.UNCERTAINTY_PRIOR_SIGMA`; no prior when the calibration had
+    none), from the reported solution and on its inliers. With ``b_u`` and ``C_u`` that solve's
+    state and posterior covariance and ``b`` the reported state, the returned covariance is
+
+        C = C_u + (b_u - b) (b_u - b)^T,
+
+    the mean square error of the reported state if the truth is distributed as the weak
+    posterior says (Tarantola 2005, 3.2; the second term is the squared bias the held values or
+    the tight prior introduce). Projected, ``Var(q) = G C G^T`` is the posterior variance plus
+    the squared shift of the projection between the two solutions. When nothing is held and
+    the prior is not tighter than ``prior_sigma`` (or there is no prior), or for the splined
+    model (whose prior is part of the model), it is the calibration's own covariance.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        From :func:`camoptics.calibration.intrinsics.calibrate`.
+    observations : sequence of Detection
+        The observations it was solved from.
+    prior_sigma : float, optional
+        1-sigma of each distortion coefficient in the weak prior.
+    dof_correction : bool
+        As :func:`parameter_covariance`.
+
+    Returns
+    -------
+    cov : ParameterCovariance
+        Over the calibration's model with every held term present (``opencv4`` becomes ``opencv5``
+        with ``k3 = 0``: the same projection), the poses of the reported solution.
+    info : dict
+        ``method`` (one sentence), ``held_terms`` (names), ``prior_sigma`` (or None),
+        ``estimate_prior_sigma`` (the calibration's, or None) and ``shift_px`` (how far the
+        projection moves from the reported to the freed solution at the named points,
+        mean-frames at infinity).
+    """
+    from camoptics.calibration.modelcheck import _held_names
+    from camoptics.calibration.solver import UNCERTAINTY_PRIOR_SIGMA, distortion_prior, refine, warp_basis
+
+    own = calibration_covariance(calibration, observations, dof_correction=dof_correction)
+    spec = getattr(calibration, "prior", None)
+    s_e = None if spec is None else spec.get("coefficient_sigma")
+    info: dict[str, Any] = {"held_terms": [], "prior_sigma": None, "shift_px": None, "estimate_prior_sigma": s_e}
+    model = calibration.model
+    if model.is_splined:
+        info["method"] = "the posterior covariance with the spline's smoothness prior"
+        return own, info
+    full, held = _held_names(calibration)
+    s_u = float(UNCERTAINTY_PRIOR_SIGMA if prior_sigma is None else prior_sigma)
+    tight = spec is not None and s_e is not None and float(s_e) * float(spec.get("scale", 1.0)) < s_u
+    if not held and not tight:
+        info["method"] = ("the posterior covariance (corner noise and the prior)" if spec is not None
+                          else "sigma^2 (J^T J)^-1 (corner noise; nothing held, no prior)")  # fmt: skip
+        return own, info
+    _, rv, tv, objs, imgs, masks = calibration_primitives(calibration, observations)
+    fix_aspect = "fy" not in calibration.param_names
+    free = [n for n in full.param_names if not (fix_aspect and n == "fy")]
+    prior = distortion_prior(full, coefficient_sigma=s_u) if spec is not None else None
+    warp_m = getattr(calibration, "board_warp_m", None)
+    ext = getattr(calibration, "board_extent_m", None)
+    o_in = [o[m] for o, m in zip(objs, masks, strict=True)]
+    q_in = [q[m] for q, m in zip(imgs, masks, strict=True)]
+    resid = np.concatenate([np.asarray(r)[np.asarray(m, bool)].ravel()
+                            for r, m in zip(calibration.residuals_px, calibration.inliers, strict=True)])  # fmt: skip
+    sigma = max(1.4826 * float(np.median(np.abs(resid))), 1e-3)
+    r = refine(full, rv, tv, o_in, q_in, free=free, fix_aspect_ratio=fix_aspect, prior=prior, sigma_px=sigma,
+               warp=warp_m is not None, warp_m=warp_m, extent=ext)  # fmt: skip
+    cu = parameter_covariance(
+        r.model, r.rvecs, r.tvecs, objs, imgs, masks, fix_aspect_ratio=fix_aspect, dof_correction=dof_correction,
+        prior=prior, warp_bases=None if warp_m is None else [warp_basis(o, ext) for o in objs],
+        warp_m=None if warp_m is None else r.warp_m,
+    )  # fmt: skip
+    poses = np.concatenate([r.rvecs - rv, r.tvecs - tv], axis=1).ravel()
+    delta = np.concatenate([r.model.params - full.params, poses])
+    C = cu.covariance + np.outer(delta, delta)
+    pts = np.stack(list(named_pixels(full.image_size).values()))
+    shift = np.linalg.norm(true_projection_error(full, rv, tv, r.model, r.rvecs, r.tvecs, pts), axis=-1)
+    info.update(
+        held_terms=list(held),
+        prior_sigma=s_u if prior is not None else None,
+        shift_px={k: _num(v) for k, v in zip(NAMED_POINTS, shift, strict=True)},
+        method=(
+            (", ".join(held) + " held at " + ", ".join(f"{full.params[full.param_names.index(n)]:g}" for n in held)
+             + " freed" + ("" if prior is None else " and the prior's shrinkage" if tight else "") if held
+             else "the prior's shrinkage")
+            + (f": the posterior under N(0, {s_u:g}^2) per coefficient" if prior is not None else ": their covariance")
+            + " plus the squared shift to it"
+        ),
+    )
+    out = ParameterCovariance(model=full, rvecs=np.asarray(rv, float), tvecs=np.asarray(tv, float), covariance=C,
+                              param_names=cu.param_names,
+                              sigma_px=cu.sigma_px, n_observations=cu.n_observations, n_free=cu.n_free,
+                              rms_px=own.rms_px)  # fmt: skip
+    return out, info

@@ -151,7 +151,10 @@ def _summary(cal: Any, rep: Any, no_board: list[str]) -> dict[str, Any]:
 
 def _solver_summary(cal: Any) -> dict[str, Any]:
     """The regularisation and board-warp part of the summary (warp in mm, as mrcal prints it)."""
-    out: dict[str, Any] = {"regularization": cal.prior}
+    prior = cal.prior
+    if prior and "spline_center" in prior:  # 2 Nx Ny numbers: the summary names their source
+        prior = {**prior, "spline_center": f"the initial {prior.get('spline_center_from')} fit"}
+    out: dict[str, Any] = {"regularization": prior}
     if cal.model.is_splined:  # the control values' 1-sigma would swamp the summary
         out["stddev"] = {k: v for k, v in cal.stddev.items() if k in ("fx", "fy", "cx", "cy")}
     w, sd = cal.board_warp_m, cal.board_warp_std_m
@@ -218,6 +221,9 @@ def _human(s: dict[str, Any]) -> None:
         rows.append(("uncertainty (1σ, inf)", ", ".join(
             f"{k.replace('_', '-')} {why(k) if unc[k] is None else f'{unc[k]:.3g}'}"
             for k in ("center", "top_left", "top_right", "bottom_left", "bottom_right")) + " px"))
+    inc = s.get("uncertainty_includes") or {}
+    if unc and inc.get("shift_px"):
+        rows.append(("uncertainty includes", inc["method"]))
     if "valid_region" in s:
         from camoptics.calibration.imagecircle import describe_valid_region
 
@@ -269,10 +275,12 @@ def _human(s: dict[str, Any]) -> None:
     help="Control points of --model splined (mrcal's splined stereographic model).",
 )
 @click.option(
-    "--regularize",
-    is_flag=True,
-    help="Solve with a Gaussian prior on the distortion terms (mrcal-style regularisation) and "
-    "report the posterior uncertainty.",
+    "--regularize/--no-regularize",
+    default=True,
+    show_default=True,
+    help="Solve with a Gaussian prior on the distortion terms (each coefficient ~ N(0, 0.1^2); "
+    "mrcal-style regularisation); --no-regularize: plain least squares (OpenCV's, mrcal's "
+    "--skip-regularization).",
 )
 @click.option(
     "--board-warp", is_flag=True, help="Also estimate the board's flex (reported in mm)."

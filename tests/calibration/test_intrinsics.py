@@ -61,7 +61,7 @@ def test_opencv_left_samples_acceptance(left_detections):
 
 
 def test_no_outlier_rejection_is_plain_opencv(left_detections):
-    c = calibrate(left_detections, BOARD, outlier_rejection=False)
+    c = calibrate(left_detections, BOARD, outlier_rejection=False, regularization=False)
     obj = [d.object_points.astype(np.float32) for d in left_detections]
     img = [d.image_points.astype(np.float32) for d in left_detections]
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
@@ -98,7 +98,7 @@ def test_outliers_are_rejected_and_reported_point_by_point():
     views[3] = Detection(bad.source, None, bad.image_size, pts, bad.object_points, bad.ids, "x")
     c = calibrate(views, BOARD)
     assert [(o.view, o.point_id) for o in c.outliers] == [("v03", 7)]
-    assert c.outliers[0].residual_px > 3 and "robust sigma" in c.outliers[0].reason
+    assert c.outliers[0].residual_px > 3 and "RMS" in c.outliers[0].reason and "per coordinate" in c.outliers[0].reason
     assert c.rms_px < 0.1
     plain = calibrate(views, BOARD, outlier_rejection=False)
     assert plain.rms_px > 0.15 and not plain.outliers
@@ -144,9 +144,14 @@ def test_board_only_in_the_centre_is_flagged():
         centre = T[:3, :3] @ np.array([0.1, 0.0625, 0]) + T[:3, 3]
         T[:3, 3] += ray * np.linalg.norm(centre) - centre
         centred.append(T)
-    c = calibrate(_projected_views(CAM, BOARD, centred, noise_px=0.05), BOARD)
-    assert any("covers only" in w for w in c.warnings)
-    assert "k3" not in c.stddev  # fixed at 0: not extrapolated
+    views = _projected_views(CAM, BOARD, centred, noise_px=0.05)
+    c = calibrate(views, BOARD)
+    # regularised (the default): k3 stays free, held near 0 by its prior, and said so
+    assert any("covers only" in w and "regularised" in w for w in c.warnings)
+    assert c.stddev["k3"] < 0.1  # the prior's 1-sigma bounds it
+    plain = calibrate(views, BOARD, regularization=False)
+    assert any("covers only" in w and "fixed at 0" in w for w in plain.warnings)
+    assert "k3" not in plain.stddev  # fixed at 0: not extrapolated
 
 
 def test_calibration_round_trips_through_dict():
@@ -216,7 +221,7 @@ def test_rational_blow_up_is_regularised_not_returned():
     assert any("degenerate" in w for w in c.warnings)
     assert "k4" not in c.stddev
     # and the plain 5-term solve reproduces the research's OpenCV number (RMS 0.4087, fx 536.07)
-    c5 = calibrate(dets, BOARD, model="opencv5", outlier_rejection=False)
+    c5 = calibrate(dets, BOARD, model="opencv5", outlier_rejection=False, regularization=False)
     assert c5.rms_px == pytest.approx(0.4087, abs=2e-3) and c5.model.fx == pytest.approx(
         536.07, abs=0.1
     )
@@ -226,19 +231,21 @@ def test_rational_blow_up_is_regularised_not_returned():
 
 
 @pytest.mark.slow
-def test_fold_of_the_final_model_is_reported_on_cam_1():
-    """cam_1.mp4 (mirrored ChArUco webcam, 45 frames): the model after outlier rejection has
-    k1 = 0.167, k2 = -0.179 with k3 fixed, and its radial map folds ~741 px from the principal
-    point, inside the 1280x720 image (measured with check_valid_region on the final model). The
-    fold check used to run only before outlier rejection and said nothing."""
+def test_fold_of_the_final_model_is_reported_on_cam_3():
+    """cam_3.mp4 (ChArUco webcam, 23 frames, 4 outliers rejected): the final opencv5 model folds
+    560 px from the principal point, inside the 1280x720 image (measured with check_valid_region
+    on the final model; 634 px without the prior). The fold check used to run only before outlier
+    rejection and said nothing (cam_1.mp4 folded 741 px out with the old outlier rule; with
+    mrcal's rule its final model no longer folds, 860 px)."""
     import re
 
     folder = shared_path("calib", "caliscope_charuco_intrinsic")
     b = parse_board(folder / "charuco.toml")
-    r = detect_sources([folder / "cam_1.mp4"], b, DetectionSettings(), workers=1, progress=False, cache=False)
+    r = detect_sources([folder / "cam_3.mp4"], b, DetectionSettings(), workers=1, progress=False, cache=False)
     c = calibrate(r.detections, b)
+    assert c.outliers
     folds = [w for w in c.warnings if "folds" in w and "principal point" in w]
     assert folds, c.warnings
     radius = float(re.search(r"folds (\d+) px", folds[0]).group(1))
     assert radius == pytest.approx(check_valid_region(c.model).valid_radius_px, abs=1)
-    assert 600 < radius < 900
+    assert 500 < radius < 734  # inside the half-diagonal of 1280 x 720

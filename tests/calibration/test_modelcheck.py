@@ -37,8 +37,8 @@ def test_held_k3_matches_the_opencv5_solve(k3_corners):
     opencv5 solve is, with the 1-sigma of that solve's covariance. Tolerance: 10 % of the
     1-sigma for the value, 15 % for the sigma (the step is linearised about the opencv4
     solution; the sigma is the larger of the i.i.d. and the cluster-robust estimate)."""
-    cal4 = calibrate(k3_corners, model="opencv4", outlier_rejection=False)
-    cal5 = calibrate(k3_corners, model="opencv5", outlier_rejection=False)
+    cal4 = calibrate(k3_corners, model="opencv4", outlier_rejection=False, regularization=False)
+    cal5 = calibrate(k3_corners, model="opencv5", outlier_rejection=False, regularization=False)
     rep = modelcheck.held_terms(cal4, k3_corners)
     (k3,) = rep.terms
     sd5 = uncertainty.calibration_covariance(cal5, k3_corners).intrinsics_std["k3"]
@@ -131,13 +131,14 @@ def test_verdict_on_left_jpg(shared_data):
 
 
 def test_automatic_k3_fix_for_a_small_board_is_a_reported_risk():
-    """Boards in the central 45 % of the image (16 % of the 10x10 cells): calibrate fixes k3 at 0
-    for the k3 = 0.25 lens. The data cannot pin k3 down (measured -9 +- 7) and the reported
-    uncertainty assumes k3 = 0 exactly: the check says so, with the uncertainty k3 would add."""
+    """Boards in the central 45 % of the image (16 % of the 10x10 cells): without the prior,
+    calibrate fixes k3 at 0 for the k3 = 0.25 lens. The data cannot pin k3 down (measured -9 +- 7)
+    and the calibration's own covariance assumes k3 = 0 exactly: the check says so, with the
+    uncertainty k3 would add, and the reported uncertainty (covariance_with_model_error) frees it."""
     rv, tv, obj = make_views(TRUE_MODEL, 12, spread="centre", seed=1, centre_box=0.45, distance_m=(0.6, 0.9))
     imgs = observe(TRUE_MODEL, rv, tv, obj, 0.1, seed=101)
     dets = [Detection(f"v{i}", None, (640, 480), q, obj, np.arange(54), "exact") for i, q in enumerate(imgs)]
-    cal = calibrate(dets, model="opencv5", outlier_rejection=False)
+    cal = calibrate(dets, model="opencv5", outlier_rejection=False, regularization=False)
     assert "k3" not in cal.param_names
     mc = modelcheck.check_model(cal, dets)
     (k3,) = mc.evidence["held_terms"]["terms"]

@@ -76,7 +76,7 @@ def test_warp_is_recovered_from_projections_of_a_bent_board():
 
 def test_prior_with_no_weight_is_the_unregularised_covariance():
     views = _projected(CAM, random_poses(CAM, BOARD, 8, rng=np.random.default_rng(6)), seed=3)
-    plain = calibrate(views)
+    plain = calibrate(views, regularization=False)
     weak = calibrate(views, regularization=1e6)  # coefficients 1e6 wide; principal point +-64 px
     # OpenCV's termination and the +-64 px centre prior move nothing beyond these
     np.testing.assert_allclose(weak.model.K, plain.model.K, atol=0.01)
@@ -107,7 +107,7 @@ def _centre_renders(cam, seed):
     return board, dets, truth
 
 
-def _truth_check(cam, board, cal, dets, truth):
+def _truth_check(cam, board, cal, dets, truth, cov=None):
     """(max true projection error over a 16 x 12 grid, fraction of it inside 3 sigma)."""
     rv, tv = [], []
     bp = board.object_points()
@@ -124,7 +124,7 @@ def _truth_check(cam, board, cal, dets, truth):
     rve = np.array([cv2.Rodrigues(T[:3, :3])[0].ravel() for T in cal.T_cam_board])
     tve = np.array([T[:3, 3] for T in cal.T_cam_board])
     e = np.linalg.norm(true_projection_error(cam, np.array(rv), np.array(tv), cal.model, rve, tve, px), axis=-1)
-    s = projection_uncertainty(calibration_covariance(cal, dets), px)
+    s = projection_uncertainty(calibration_covariance(cal, dets) if cov is None else cov, px)
     return float(np.max(e)), float(np.mean(e <= 3 * s))
 
 
@@ -132,15 +132,19 @@ def _truth_check(cam, board, cal, dets, truth):
 def test_regularised_fit_of_centre_only_renders_is_right_and_honest():
     # Boards only in the central 60 % of the width and height of a render of the sample camera
     # (k3 = -0.01). Measured on this set (seed 2; 16 x 12 grid, true error after the mean-frames
-    # mapping): unregularised opencv5 43.1 px at the top-left with k3 = -0.60, 3-sigma covering
-    # 94 % of the grid; regularised 1.31 px, covering 100 %. mrcal 2.2's defaults on renders of
-    # this kind (TRUE_MODEL of uncertainty_synth, 4 seeds): 28-47 px, covering 42-69 %.
+    # mapping): without the prior opencv5 is 43.1 px off at the top-left with k3 = -0.60, 3-sigma
+    # covering 94 % of the grid; with the default prior (N(0, 0.1^2)) 1.2 px, the reported
+    # uncertainty covering 100 %. mrcal 2.2's defaults on renders of this kind (TRUE_MODEL of
+    # uncertainty_synth, 4 seeds): 28-47 px, covering 42-69 %. Six seeds of three lenses are
+    # in the camoptics.calibration.solver docstring.
+    from camoptics.calibration.uncertainty import covariance_with_model_error
+
     cam = sample_camera()
     board, dets, truth = _centre_renders(cam, 2)
-    plain = calibrate(dets)
-    reg = calibrate(dets, regularization=True)
+    plain = calibrate(dets, regularization=False)
+    reg = calibrate(dets)
     e_plain, _ = _truth_check(cam, board, plain, dets, truth)
-    e_reg, cover_reg = _truth_check(cam, board, reg, dets, truth)
+    e_reg, cover_reg = _truth_check(cam, board, reg, dets, truth, covariance_with_model_error(reg, dets)[0])
     assert e_reg <= 5.0 and cover_reg >= 0.95, (e_reg, cover_reg)
     assert e_plain > 5 * e_reg
     # well inside the data the prior moves nothing that matters: fx within 0.05 %
@@ -150,15 +154,17 @@ def test_regularised_fit_of_centre_only_renders_is_right_and_honest():
 @pytest.mark.slow
 def test_board_warp_on_left_samples_matches_mrcal():
     # mrcal 2.2 (mrcal-calibrate-cameras, LENSMODEL_OPENCV5, defaults) on these same classic
-    # corners, measured here: calobject_warp = (1.851e-05, -1.668e-04) m, RMS 0.1682 px per point
-    # with its 18 outliers. Ours (13 outliers): (4.69e-05, -1.625e-04) m, RMS 0.1726 px (0.1795
-    # without the warp).
+    # corners, measured here: calobject_warp = (1.851e-05, -1.668e-04) m, RMS 0.1679 px per point
+    # over its inliers (18 outliers). Ours, mrcal's outlier rule and the default prior: 21
+    # outliers, (0.42e-05, -1.637e-04) m, RMS 0.1675 px (0.1752 px without the warp, 18 outliers:
+    # exactly mrcal's). Issue 19: RMS <= 0.168 px, warp within 0.05 mm of mrcal's.
     from tests.calibration.uncertainty_synth import left_corners_classic
 
     dets = left_corners_classic()
     flat = calibrate(dets)
+    assert len(flat.outliers) == 18
     c = calibrate(dets, board_warp=True)
     assert np.all(np.abs(np.array(c.board_warp_m) - [1.851e-5, -1.668e-4]) < 5e-5)
     assert c.rms_px < flat.rms_px - 0.005
-    assert c.rms_px <= 0.173
+    assert c.rms_px <= 0.168
     assert math.isfinite(c.board_warp_std_m[0]) and c.board_warp_std_m[1] < 5e-5

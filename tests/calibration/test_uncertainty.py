@@ -160,7 +160,7 @@ def test_left_jpg_matches_mrcal_opencv_like():
     left_observations = left_corners_classic()
     from camoptics.calibration import intrinsics
 
-    cal = intrinsics.calibrate(left_observations, model="opencv5", outlier_rejection=False)
+    cal = intrinsics.calibrate(left_observations, model="opencv5", outlier_rejection=False, regularization=False)
     assert cal.rms_px == pytest.approx(0.4087, abs=1e-3)  # research notes 4a
     s = unc.uncertainty_summary(unc.calibration_covariance(cal, left_observations, dof_correction=False))
     for key, mrcal in (("center", 0.285), ("top_left", 21.1), ("bottom_right", 10.7)):
@@ -274,3 +274,73 @@ def test_fix_aspect_ratio_matches_opencv(wide_solution):
     sd = cov.intrinsics_std
     assert sd["fx"] == pytest.approx(std_cv.ravel()[1], rel=1e-4) and sd["fy"] == pytest.approx(sd["fx"])
     assert np.allclose(list(sd.values())[2:], std_cv.ravel()[2:9], rtol=1e-4)
+
+
+def _centre_views(cam, seed, noise_px=0.02):
+    """Exact corners of 12 views whose 9x6 20 mm boards stay inside the central 60 % of the image
+    (the poses of camoptics.calibration.synthetic.render_set for this seed), with Gaussian noise."""
+    from camoptics.calibration.detect import Detection
+    from camoptics.calibration.synthetic import random_poses
+    from camoptics.calibration.targets import parse_board
+
+    board = parse_board("chessboard:9x6:20mm")
+    obj = board.object_points()
+    poses = random_poses(cam, board, 12, rng=np.random.default_rng(seed), region=(0.2, 0.2, 0.8, 0.8), fill=(0.3, 0.45))
+    rng = np.random.default_rng(seed + 100)
+    views = [Detection(f"v{i:02d}", None, cam.image_size,
+                       cam.project(obj @ T[:3, :3].T + T[:3, 3]) + rng.normal(0, noise_px, (len(obj), 2)),
+                       obj, np.arange(len(obj)), "exact") for i, T in enumerate(poses)]  # fmt: skip
+    rv = np.array([cv2.Rodrigues(T[:3, :3])[0].ravel() for T in poses])
+    return views, rv, np.array([T[:3, 3] for T in poses])
+
+
+def _grid_coverage(cam, rv, tv, cal, views, cov):
+    """Share of a 16 x 12 grid whose true error is inside 3 sigma (no ray counts as not covered)."""
+    X, Y = np.meshgrid(np.linspace(0, 639, 16), np.linspace(0, 479, 12))
+    g = np.stack([X, Y], -1).reshape(-1, 2)
+    _, rve, tve, *_ = unc.calibration_primitives(cal, views)
+    e = np.linalg.norm(unc.true_projection_error(cam, rv, tv, cal.model, rve, tve, g), axis=-1)
+    return float(np.mean(e <= 3 * unc.projection_uncertainty(cov, g)))
+
+
+@pytest.mark.slow
+def test_reported_uncertainty_includes_the_priors_shrinkage():
+    """The default prior (each coefficient N(0, 0.1^2)) shrinks k3 of a k3 = 0.25 lens (the
+    left*.jpg-like TRUE_MODEL) seen only in the image centre, and its own posterior covariance
+    then misses the truth (seed 5: 89 % of the grid inside 3 sigma, measured); the reported
+    covariance (the posterior under N(0, 0.5^2) plus the squared shift to it) covers the truth
+    at >= 95 % of the grid on every seed (measured 98-100 %; ground truth of the projections)."""
+    from camoptics.calibration.intrinsics import calibrate
+
+    own_cover, cover = [], []
+    for seed in (4, 5, 6):
+        views, rv, tv = _centre_views(TRUE_MODEL, seed)
+        cal = calibrate(views)
+        cov, info = unc.covariance_with_model_error(cal, views)
+        assert info["prior_sigma"] == 0.5 and info["estimate_prior_sigma"] == 0.1 and info["shift_px"] is not None
+        own_cover.append(_grid_coverage(TRUE_MODEL, rv, tv, cal, views, unc.calibration_covariance(cal, views)))
+        cover.append(_grid_coverage(TRUE_MODEL, rv, tv, cal, views, cov))
+    assert min(cover) >= 0.95, cover
+    assert min(own_cover) < 0.95, own_cover
+
+
+def test_reported_uncertainty_frees_a_held_k3():
+    """opencv4 (k3 held at 0) on exact corners of the k3 = 0.25 lens: the calibration's own
+    covariance puts the top-left at a fraction of its true error (issue 19: 1.18 px against a
+    sigma of 0.14 px), the reported one (k3 freed under the weak prior, plus the shift) covers
+    it within 3 sigma."""
+    from camoptics.calibration.detect import Detection
+    from camoptics.calibration.intrinsics import calibrate
+
+    rv, tv, obj = make_views(TRUE_MODEL, 12, spread="wide", seed=3)
+    imgs = observe(TRUE_MODEL, rv, tv, obj, 0.1, seed=103)
+    views = [Detection(f"v{i:02d}", None, (640, 480), q, obj, np.arange(len(obj)), "exact") for i, q in enumerate(imgs)]
+    cal = calibrate(views, model="opencv4", outlier_rejection=False)
+    cov, info = unc.covariance_with_model_error(cal, views)
+    assert info["held_terms"] == ["k3"] and cov.model.lens_model == "opencv5" and cov.model.dist[4] == 0.0
+    _, rve, tve, *_ = unc.calibration_primitives(cal, views)
+    e = np.linalg.norm(unc.true_projection_error(TRUE_MODEL, rv, tv, cal.model, rve, tve, [0.0, 0.0]))
+    own = float(unc.projection_uncertainty(unc.calibration_covariance(cal, views), [0.0, 0.0]))
+    honest = float(unc.projection_uncertainty(cov, [0.0, 0.0]))
+    assert e > 3 * own and e <= 3 * honest, (e, own, honest)
+    assert info["shift_px"]["top_left"] == pytest.approx(e, rel=0.5)  # the shift is most of the error

@@ -35,12 +35,13 @@ def test_mrcal_settings_from_the_command_line(run_cli, shared_data):
     """The README's "mrcal settings" figures from the CLI: classic corners with the tutorial's
     11x11 cornerSubPix, no outlier rejection, mrcal's noise estimate. Research notes 4a/4b:
     OpenCV RMS 0.4087 px; mrcal 2.2 OPENCV5 OpenCV-like 0.285 px centre, 21.1 px top-left
-    (tolerance 2 %, the rounding of the published figures plus the solver's)."""
+    (tolerance 2 %, the rounding of the published figures plus the solver's); mrcal's
+    OpenCV-like settings include --skip-regularization: --no-regularize."""
     folder = shared_data("calib", "opencv_samples_left_right")
     images = sorted(str(p) for p in folder.glob("left*.jpg"))
     code, out, _ = run_cli("calibrate", *images, "--board", "chessboard:9x6:25mm", "--no-cache", "--workers", "1",
                            "--json", "--detector", "classic", "--refine", "opencv", "--no-outlier-rejection",
-                           "--no-dof-correction")
+                           "--no-dof-correction", "--no-regularize")
     assert code == 0
     d = json.loads(out)
     assert d["rms_px"] == pytest.approx(0.4087, abs=1e-3)

@@ -21,7 +21,7 @@ def test_rig_json_and_rectify(run_cli, sample, tmp_path):
         "rig", "--camera", sample / "cam0", "--camera", sample / "cam1", "--camera", sample / "cam2",
         "--model", "opencv5", "--model", "opencv5", "--model", "fisheye",
         "--board", "chessboard:9x6:25mm", "--out", out, "--report", tmp_path / "rig.html",
-        "--colmap", tmp_path / "colmap", "--workers", "1", "--json",
+        "--colmap", tmp_path / "colmap", "--workers", "1", "--json", "--board-warp",
     )  # fmt: skip
     assert code == 0, err
     d = json.loads(stdout)
@@ -36,6 +36,10 @@ def test_rig_json_and_rectify(run_cli, sample, tmp_path):
     T1 = np.asarray(truth["cameras"][1]["T_cam_ref"])
     assert d["baselines_m"]["cam0-cam1"] == pytest.approx(np.linalg.norm(T1[:3, 3]), rel=2e-3)
     assert out.is_file() and (tmp_path / "rig.html").is_file()
+    # the rendered board is flat: its warp (mm, estimated jointly) is zero within 3 sigma
+    w = d["board_warp_mm"]
+    assert abs(w["x"]) < 3 * w["x_std"] and abs(w["y"]) < 3 * w["y_std"], w
+    assert "board warp" in (tmp_path / "rig.html").read_text()
     assert (tmp_path / "colmap" / "rigs.txt").is_file()
 
     left = sorted((sample / "cam0").glob("*.png"))[:2]
