@@ -1,0 +1,315 @@
+"""Figures of merit of a fitted response curve, and the test that says when it fails.
+
+A curve *explains* a bracket when the codes it predicts for the sample pixels (from their
+merged exposure) differ from the observed codes by about the noise of the images. The noise
+is measured on the images themselves, independently of any curve: Immerkaer's operator
+``M = [[1,-2,1],[-2,4,-2],[1,-2,1]]`` annihilates locally planar image content and passes
+white noise with gain ``sum(M^2) = 36``, so ``1.4826 median|M * I| / 6`` is a robust estimate
+of the noise standard deviation in codes at the low-contrast pixels the methods sample.
+The re-projection residuals get the same robust statistic; their ratio to the noise (with the
+``sqrt(1 - 1/n)`` a pixel's own merged estimate takes away) is ``reprojection_noise_ratio``.
+When it exceeds :data:`EXPLAIN_RATIO` in a channel the report says that the curve does not
+explain the data (wrong exposure times, motion, misregistration, or a curve that failed).
+
+References
+----------
+.. [1] J. Immerkaer, "Fast Noise Variance Estimation", Computer Vision and Image
+   Understanding 64(2):300-302, 1996.
+.. [2] P. E. Debevec, J. Malik, SIGGRAPH 1997, eq. (6) (the merged log exposure).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from camoptics.radiometry.response._stack import Stack, code_weights
+from camoptics.radiometry.response.curve import ResponseQuality, code_range_levels
+
+__all__ = [
+    "EXPLAIN_RATIO",
+    "errors_in_variables_correction",
+    "estimate_noise_codes",
+    "quality_report",
+    "reprojection_residuals",
+]
+
+#: A channel whose robust re-projection residual is more than this many times the image noise
+#: is reported as not explained by the curve. Measured (Debevec, Robertson): 0.6-0.84 on the six
+#: rendered brackets of the tests, 0.82-1.06 on taipei, 0.79-1.23 on frobisher; one exposure
+#: time of a rendered bracket wrong by half a stop 1.0-2.0, by a stop 3.6-4.3. Memorial gives
+#: 2.9-3.8: its times are a film camera's nominal shutter speeds (Mitsunaga's polynomial, which
+#: cannot follow that film's curve, 15-21).
+EXPLAIN_RATIO = 2.5
+
+_M = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float64)
+
+
+def estimate_noise_codes(
+    stack: Stack, channel: int, idx: NDArray[np.intp], obs: NDArray[np.bool_], n_max: int = 600
+) -> float:
+    """Robust noise standard deviation (input codes) at sample pixels, from the images.
+
+    Immerkaer's estimate at two scales, pixels and 2x2 block means (scaled by 2), the larger
+    of the two: for white noise they agree, for noise correlated over neighbouring pixels the
+    pixel scale underestimates it.
+
+    Parameters
+    ----------
+    stack : Stack
+    channel : int
+    idx : ndarray (N,)
+        Flat full-image indices of the sample pixels.
+    obs : ndarray of bool (N, P)
+        Observation mask; only observations whose 3x3 neighbourhood is unclipped count.
+    n_max : int
+        At most this many pixels are used (evenly spaced through the sample).
+    """
+    H, W = stack.shape
+    if not stack.images or H < 6 or W < 6:
+        return float("nan")
+    step = max(1, idx.size // n_max)
+    sel = np.arange(0, idx.size, step)
+    r, col = np.divmod(idx[sel], W)
+    inner = (r > 1) & (r < H - 4) & (col > 1) & (col < W - 4)
+    sel, r, col = sel[inner], r[inner], col[inner]
+    if sel.size == 0:
+        return float("nan")
+    scale = 2**stack.bit_depth // stack.levels
+    lo = (stack.clip.black[channel] + 1) * scale
+    hi = stack.clip.saturation[channel] * scale
+    v1, v2 = [], []
+    offs = np.arange(-2, 4)
+    for j, im in enumerate(stack.images):
+        plane = im if im.ndim == 2 else im[..., channel]
+        # the 6x6 neighbourhood: M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
+        patch = plane[(r[:, None] + offs[None, :])[:, :, None], (col[:, None] + offs[None, :])[:, None, :]]
+        patch = patch.astype(np.float64)
+        ok = obs[sel, j] & (patch.min(axis=(1, 2)) >= lo) & (patch.max(axis=(1, 2)) < hi)
+        c3 = patch[:, 1:4, 1:4]
+        v1.append(np.abs(np.einsum("nij,ij->n", c3, _M))[ok])
+        blocks = patch.reshape(-1, 3, 2, 3, 2).mean(axis=(2, 4))
+        v2.append(np.abs(np.einsum("nij,ij->n", blocks, _M))[ok])
+    a1, a2 = np.concatenate(v1), np.concatenate(v2)
+    if a1.size < 20:
+        return float("nan")
+    # white noise: the 2x2 means have half its sigma; noise correlated over a few pixels
+    # (demosaicing, film grain, resampling, JPEG) keeps more of it at the coarser scale
+    s1 = 1.4826 * float(np.median(a1)) / 6.0
+    s2 = 2.0 * 1.4826 * float(np.median(a2)) / 6.0
+    return max(s1, s2)
+
+
+def reprojection_residuals(
+    g: NDArray[np.float64],
+    z: NDArray[np.intp],
+    obs: NDArray[np.bool_],
+    times_s: NDArray[np.float64],
+    w: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+    """Observed minus predicted level of every observation of every sample pixel.
+
+    The pixel's log exposure is the weighted mean ``sum w (g(z) - ln t) / sum w`` over its
+    observations (eq. 6 of [2]_); the prediction inverts the (monotone-ised) curve.
+
+    Returns
+    -------
+    residual : ndarray (M,)
+        In levels, for the M observations of pixels with at least two.
+    n_obs : ndarray (M,)
+        Observations of the residual's pixel (its ``sqrt(1 - 1/n)`` factor).
+    level : ndarray (M,)
+        Observed level.
+    """
+    lg = np.maximum.accumulate(g)
+    ww = w[z] * obs
+    s = ww.sum(axis=1)
+    n = obs.sum(axis=1)
+    ok = (s > 0) & (n >= 2)
+    ww, zz, oo = ww[ok], z[ok], obs[ok]
+    lt = np.log(times_s)[None, :]
+    lnE = (ww * (lg[zz] - lt)).sum(axis=1) / s[ok]
+    pred = np.interp((lnE[:, None] + lt)[oo], lg, np.arange(g.size, dtype=np.float64))
+    nn = np.broadcast_to(n[ok][:, None], zz.shape)[oo]
+    return zz[oo] - pred, nn, zz[oo]
+
+
+def errors_in_variables_correction(
+    g: NDArray[np.float64],
+    z: NDArray[np.intp],
+    obs: NDArray[np.bool_],
+    times_s: NDArray[np.float64],
+    w: NDArray[np.float64],
+    *,
+    sigma_cap: float | None = None,
+    n_max: int = 2500,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """First-order correction of a log curve for the noise in the observed codes.
+
+    A method that fits ``g(z) = ln(E t)`` on observed codes estimates, at each code, the mean
+    log exposure of the samples that read that code. With noise of variance ``s(z)^2`` (codes)
+    added to the code (after the tone curve in a camera), and log exposures locally uniform,
+    that mean is ``g(z) + 1.5 s^2 g''(z) + O(s^4)`` (a Laplace expansion of the posterior of the
+    log exposure given the code), not ``g(z)``: at a linear toe (``g'' = -1/z^2``) with 1.6 codes
+    of noise, -0.03 in ln at code 12. The correction subtracts that term, with ``s(z)^2``
+    measured on the data as the variance of the re-projection residuals per 8 levels (with the
+    ``n / (n - 1)`` of a pixel's own estimate), optionally capped at ``sigma_cap^2`` (residuals
+    beyond the noise, e.g. from wrong exposure times, are not noise), faded out where few
+    samples read a code, limited to 0.05 in ln, and ``g''`` from ``g``.
+
+    Returns
+    -------
+    corrected g (L,), and the noise standard deviation per level used (levels).
+    """
+    L = g.size
+    sub = slice(None) if z.shape[0] <= n_max else slice(0, None, z.shape[0] // n_max + 1)
+    res, nn, lev = reprojection_residuals(g, z[sub], obs[sub], times_s, w)
+    nb = (L + 7) // 8
+    b = lev // 8
+    cnt = np.bincount(b, minlength=nb)
+    s2 = np.bincount(b, weights=res**2 * nn / np.maximum(nn - 1, 1), minlength=nb) / np.maximum(cnt, 1)
+    ok = cnt >= 30
+    if not np.any(ok):
+        return g, np.zeros(L)
+    x = np.arange(L, dtype=np.float64)
+    var = np.interp(x, np.arange(nb)[ok] * 8 + 3.5, s2[ok])
+    if sigma_cap is not None and np.isfinite(sigma_cap):
+        var = np.minimum(var, sigma_cap**2)
+    # where few samples read a code the curve there comes from the smoothness prior, and so
+    # does its g'': the correction fades out (half strength at 100 residuals per 8 levels)
+    n_lvl = np.interp(x, np.arange(nb) * 8 + 3.5, cnt.astype(np.float64))
+    var = var * n_lvl / (n_lvl + 100.0)
+    g2 = np.gradient(np.gradient(g))
+    # a first-order term: beyond 5 % (in ln) the expansion is not to be trusted (memorial's green
+    # toe, where film base and nominal times leave large residuals, asked for 20 %)
+    return g - np.clip(1.5 * var * g2, -0.05, 0.05), np.sqrt(var)
+
+
+def quality_report(
+    inverse_response: NDArray[np.float64],
+    samples: Sequence[tuple[NDArray[np.intp], NDArray[np.bool_]]],
+    stack: Stack,
+    *,
+    weighting: str,
+    smoothness_lambda: Sequence[float] | None = None,
+    smoothness_kappa: Sequence[float] | None = None,
+    sample_index: Sequence[NDArray[np.intp]] | None = None,
+    extra_warnings: Sequence[str] = (),
+    times_s: NDArray[np.float64] | None = None,
+    noise_codes: Sequence[float] | None = None,
+) -> ResponseQuality:
+    """Figures of merit of a curve on its samples (see :class:`ResponseQuality`).
+
+    Parameters
+    ----------
+    inverse_response : ndarray (L, C)
+    samples : sequence of (z, obs) per channel
+        Sample levels (N, P) and observation masks.
+    stack : Stack
+    weighting : str
+        Name of the weights the method used.
+    smoothness_lambda, smoothness_kappa : sequence of float, optional
+        Per channel, for methods with a smoothness weight.
+    sample_index : sequence of ndarray, optional
+        Full-image flat index of each sample pixel per channel (for the noise estimate).
+    extra_warnings : sequence of str
+    times_s : ndarray, optional
+        Exposure times to re-project with (refined ones for self-calibrating methods).
+    noise_codes : sequence of float, optional
+        Image noise per channel when already measured (:func:`estimate_noise_codes`).
+    """
+    L = inverse_response.shape[0]
+    t = stack.times_s if times_s is None else np.asarray(times_s, dtype=np.float64)
+    lo5, hi250 = code_range_levels(L, 5, 250)
+    lo10, hi245 = code_range_levels(L, 10, 245)
+    W = code_weights(stack.clip, L)
+    scale = 2**stack.bit_depth / L
+    steps, rough, rep, npx, nobs, unobs, noise, ratio = [], [], [], [], [], [], [], []
+    warnings = list(stack.clip.notes) + list(extra_warnings)
+    P = t.size
+    for c, (z, obs) in enumerate(samples):
+        g = np.log(inverse_response[:, c])
+        name = stack.channels[c]
+        steps.append(int(np.sum(np.diff(g[lo5 : hi250 + 1]) < 0)))
+        seg = g[lo10 : hi245 + 1]
+        rough.append(float(np.sqrt(np.mean(np.diff(seg, 2) ** 2))) if seg.size > 2 else 0.0)
+        npx.append(int(z.shape[0]))
+        nobs.append(int(obs.sum()))
+        seen = np.zeros(L, bool)
+        seen[z[obs]] = True
+        n_unseen = int(np.sum(~seen[lo5 : hi250 + 1]))
+        unobs.append(n_unseen)
+        if z.shape[0] == 0:
+            rep.append(float("nan"))
+            noise.append(float("nan"))
+            ratio.append(float("nan"))
+            warnings.append(f"channel {name}: no usable sample pixels")
+            continue
+        sub = slice(None) if z.shape[0] <= 2000 else slice(0, None, z.shape[0] // 2000 + 1)
+        res, nn, lev = reprojection_residuals(g, z[sub], obs[sub], t, W[c])
+        sel = (lev >= lo10) & (lev <= hi245)
+        err = res[sel] * scale
+        rep.append(float(np.sqrt(np.mean(err**2))) if err.size else float("nan"))
+        if noise_codes is not None:
+            sigma = float(noise_codes[c])
+        elif sample_index is not None:
+            sigma = estimate_noise_codes(stack, c, sample_index[c], obs)
+        else:
+            sigma = float("nan")
+        noise.append(sigma)
+        if err.size and np.isfinite(sigma) and sigma > 0:
+            robust = 1.4826 * float(np.median(np.abs(err)))
+            expected = sigma * float(np.sqrt(np.mean(1.0 - 1.0 / nn[sel])))
+            # quantisation alone leaves residuals of 1/sqrt(12) code
+            expected = float(np.hypot(expected, 1.0 / np.sqrt(12.0)))
+            ratio.append(robust / expected)
+        else:
+            ratio.append(float("nan"))
+        if n_unseen > 0.2 * (hi250 - lo5 + 1):
+            warnings.append(
+                f"channel {name}: {n_unseen} of {hi250 - lo5 + 1} code levels in 5..250 "
+                "never observed; the curve there is interpolated"
+            )
+        if z.shape[0] * (P - 1) <= L:
+            warnings.append(
+                f"channel {name}: N(P-1) = {z.shape[0] * (P - 1)} <= {L} levels; "
+                "the data cannot constrain every level (Debevec & Malik's condition)"
+            )
+    bad = [f"{stack.channels[c]} {r:.1f}x" for c, r in enumerate(ratio) if r > EXPLAIN_RATIO]
+    if bad:
+        warnings.append(
+            "the curve does not explain the data: re-projection error "
+            + ", ".join(bad)
+            + f" the image noise ({', '.join(f'{v:.2g}' for v in noise)} codes; expected "
+            f"<= {EXPLAIN_RATIO:g}x). Check the exposure times, motion and registration"
+        )
+    if P == 2:
+        warnings.append(
+            "only 2 exposures: the curve is weakly constrained; 3 or more are recommended"
+        )
+    span = float(np.log2(t.max() / t.min()))
+    if span < 2.0:
+        warnings.append(
+            f"exposures span only {span:.2g} stops; expected at least 2 stops for a usable curve"
+        )
+    clip_codes: dict[str, Any] = stack.clip.codes(stack.bit_depth, stack.levels)
+    return ResponseQuality(
+        decreasing_steps=tuple(steps),
+        roughness=tuple(rough),
+        reprojection_rms_codes=tuple(rep),
+        n_pixels=tuple(npx),
+        n_observations=tuple(nobs),
+        unobserved_levels=tuple(unobs),
+        smoothness_lambda=None if smoothness_lambda is None else tuple(map(float, smoothness_lambda)),
+        weighting=weighting,
+        warnings=tuple(dict.fromkeys(warnings)),
+        noise_codes=tuple(noise),
+        reprojection_noise_ratio=tuple(ratio),
+        smoothness_kappa=None if smoothness_kappa is None else tuple(map(float, smoothness_kappa)),
+        black_code=tuple(clip_codes["black_code"]),
+        saturation_code=tuple(clip_codes["saturation_code"]),
+        clip_sources=(stack.clip.black_source, stack.clip.saturation_source),
+    )
