@@ -36,7 +36,14 @@ The priors (:func:`distortion_prior`):
   On left*.jpg the halves differ by at most 5.4 px at the corners (opencv5: 7.9 px), within 1.7
   predicted sigma. The smoothness 1-sigma is 0.005 (0.01 gave the same on dyfcalid, 1.1 sigma,
   but 8.3 px at a corner of left*.jpg; 0.02: 11.3 px; centring only the magnitude or only the
-  smoothness term: 25 and 17 px inside the dyfcalid data).
+  smoothness term: 25 and 17 px inside the dyfcalid data). The spline's own posterior
+  covariance is then over-confident on the fisheye (the halves' difference within 3 predicted
+  sigma at 80 % of the in-data grid inside 95 % of the image circle, median ratio 1.6; at 0.8 of
+  the circle's radius on the diagonals up to 5 sigma), honest on left*.jpg (100 %, 1.24). The
+  reported uncertainty (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`)
+  loosens both smoothness 1-sigmas :data:`SPLINE_UNCERTAINTY_FACTOR` = 3 times and adds the
+  squared shift to that solution: dyfcalid 98 %, median ratio 0.82; left*.jpg 100 %, 0.85
+  (5x: 100 %, 0.49 and 0.35, twice too wide).
 
 How mrcal scales its regularisation (``mrcal.c``, ``optimizer_callback``): a fixed penalty,
 residual ``0.1 k_j`` per distortion coefficient (``nominal_pixel_error / nominal_err`` with 0.1 px
@@ -132,6 +139,7 @@ from camoptics.calibration.models import CameraModel
 
 __all__ = [
     "DISTORTION_PRIOR_SIGMA",
+    "SPLINE_UNCERTAINTY_FACTOR",
     "UNCERTAINTY_PRIOR_SIGMA",
     "Prior",
     "RefineResult",
@@ -149,6 +157,10 @@ DISTORTION_PRIOR_SIGMA = 0.1
 #: 1-sigma of each distortion coefficient in the weak prior of the reported uncertainty
 #: (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`).
 UNCERTAINTY_PRIOR_SIGMA = 0.5
+#: How many times the splined model's smoothness prior is loosened for the reported uncertainty
+#: (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`; measured in the module
+#: docstring).
+SPLINE_UNCERTAINTY_FACTOR = 3.0
 #: Prior 1-sigma of the principal point about the image centre, as a fraction of the width.
 CENTER_PRIOR_FRACTION = 0.1
 

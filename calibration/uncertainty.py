@@ -891,27 +891,40 @@ def covariance_with_model_error(
         mean-frames at infinity).
     """
     from camoptics.calibration.modelcheck import _held_names
-    from camoptics.calibration.solver import UNCERTAINTY_PRIOR_SIGMA, distortion_prior, refine, warp_basis
+    from camoptics.calibration.solver import (
+        SPLINE_UNCERTAINTY_FACTOR,
+        UNCERTAINTY_PRIOR_SIGMA,
+        distortion_prior,
+        refine,
+        warp_basis,
+    )
 
     own = calibration_covariance(calibration, observations, dof_correction=dof_correction)
     spec = getattr(calibration, "prior", None)
     s_e = None if spec is None else spec.get("coefficient_sigma")
     info: dict[str, Any] = {"held_terms": [], "prior_sigma": None, "shift_px": None, "estimate_prior_sigma": s_e}
     model = calibration.model
-    if model.is_splined:
-        info["method"] = "the posterior covariance with the spline's smoothness prior"
-        return own, info
-    full, held = _held_names(calibration)
+    splined = model.is_splined and spec is not None
+    full, held = (model, []) if model.is_splined else _held_names(calibration)
     s_u = float(UNCERTAINTY_PRIOR_SIGMA if prior_sigma is None else prior_sigma)
     tight = spec is not None and s_e is not None and float(s_e) * float(spec.get("scale", 1.0)) < s_u
-    if not held and not tight:
+    if not held and not tight and not splined:
         info["method"] = ("the posterior covariance (corner noise and the prior)" if spec is not None
                           else "sigma^2 (J^T J)^-1 (corner noise; nothing held, no prior)")  # fmt: skip
         return own, info
     _, rv, tv, objs, imgs, masks = calibration_primitives(calibration, observations)
     fix_aspect = "fy" not in calibration.param_names
     free = [n for n in full.param_names if not (fix_aspect and n == "fy")]
-    prior = distortion_prior(full, coefficient_sigma=s_u) if spec is not None else None
+    if splined:
+        # the spline's smoothness prior loosened SPLINE_UNCERTAINTY_FACTOR times, same centre
+        prior = distortion_prior(
+            full, spline_sigma=float(spec["spline_sigma"]) * SPLINE_UNCERTAINTY_FACTOR,
+            spline_curvature_sigma=float(spec["spline_curvature_sigma"]) * SPLINE_UNCERTAINTY_FACTOR,
+            spline_center=spec.get("spline_center"), spline_center_from=spec.get("spline_center_from"),
+            center_fraction=float(spec["center_fraction"]), scale=float(spec.get("scale", 1.0)),
+        )  # fmt: skip
+    else:
+        prior = distortion_prior(full, coefficient_sigma=s_u) if spec is not None else None
     warp_m = getattr(calibration, "board_warp_m", None)
     ext = getattr(calibration, "board_extent_m", None)
     o_in = [o[m] for o, m in zip(objs, masks, strict=True)]
@@ -933,9 +946,11 @@ def covariance_with_model_error(
     shift = np.linalg.norm(true_projection_error(full, rv, tv, r.model, r.rvecs, r.tvecs, pts), axis=-1)
     info.update(
         held_terms=list(held),
-        prior_sigma=s_u if prior is not None else None,
+        prior_sigma=None if splined else s_u if prior is not None else None,
         shift_px={k: _num(v) for k, v in zip(NAMED_POINTS, shift, strict=True)},
         method=(
+            f"the spline's smoothness prior loosened {SPLINE_UNCERTAINTY_FACTOR:g}x: its posterior plus the "
+            "squared shift to it" if splined else
             (", ".join(held) + " held at " + ", ".join(f"{full.params[full.param_names.index(n)]:g}" for n in held)
              + " freed" + ("" if prior is None else " and the prior's shrinkage" if tight else "") if held
              else "the prior's shrinkage")

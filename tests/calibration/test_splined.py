@@ -184,3 +184,60 @@ def test_cli_splined_with_board_warp(tmp_path):
     bad = CliRunner().invoke(cli, ["calibrate", str(_sample_folder()), "--board", "chessboard:9x6:25mm",
                                    "--model", "splined", "--spline-knots", "3"])
     assert bad.exit_code == 2 and "NXxNY" in bad.output
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_splined_on_the_real_fisheye_is_honest_and_mrcal_projects_it(shared_data, tmp_path):
+    """The dyfcalid ~180 deg fisheye (10 views), --model splined (12 x 9 knots), calibrated on the
+    even and the odd views: the halves' difference inside the image circle (95 % of its radius)
+    where the boards were, against the reported 1-sigma of the halves
+    (covariance_with_model_error: the smoothness prior loosened 3x plus the squared shift).
+    Measured: within 3 sigma at 98 % of those grid points, median ratio 0.82 (the spline's own
+    posterior: 80 %, 1.6; the fisheye model's own covariance: median ratio 1.4). The halves differ
+    by 1.7 px (median; fisheye model 0.78 px): ten views do not pin down 216 control values as
+    well as four terms of a model that fits the lens. Then mrcal (Debian's 2.2) reads the export
+    of a half and projects within 0.01 px of ours (issue 19)."""
+    from camoptics.calibration.crossval import cross_validate
+    from camoptics.calibration.detect import DetectionSettings, detect_sources
+    from camoptics.calibration.imagecircle import image_circle_from_files
+    from camoptics.calibration.uncertainty import covariance_with_model_error, projection_uncertainty
+
+    folder = shared_data("calib", "dyfcalid_fisheye_chessboard")
+    imgs = sorted(folder.glob("*.jpg"))
+    dets = detect_sources(imgs, "chessboard:6x7:10mm", DetectionSettings(timeout_s=None), workers=1, progress=False,
+                          cache=False).detections  # fmt: skip
+    assert len(dets) == 10
+    covs = []
+
+    def solve(sub):
+        cal = calibrate(sub, model="splined")
+        cov, info = covariance_with_model_error(cal, sub)
+        assert "loosened" in info["method"]
+        covs.append(cov)
+        return cal.model, cov
+
+    cv = cross_validate(dets, solve, observed_points=[d.image_points for d in dets])
+    circle = image_circle_from_files([str(p) for p in imgs])
+    X, Y = np.meshgrid(cv.diff.xs, cv.diff.ys)
+    g = np.stack([X, Y], -1)
+    pred = np.hypot(*(projection_uncertainty(c, g) for c in covs))
+    ok = cv.in_data & circle.contains(g, 0.05 * circle.radius_px) & np.isfinite(cv.diff.diff_px) & np.isfinite(pred)
+    ratio = cv.diff.diff_px[ok] / pred[ok]
+    assert ok.sum() > 100
+    assert np.mean(ratio <= 3) >= 0.95 and 0.4 < np.median(ratio) < 1.5, (np.mean(ratio <= 3), np.median(ratio))
+
+    py = _mrcal_python()
+    if py is None:
+        pytest.skip("mrcal is not importable by /usr/bin/python3 (apt-get install python3-mrcal)")
+    path = export_camera(tmp_path / "fisheye.cameramodel", cv.model_a, "mrcal")
+    pts = g[ok]
+    v = cv.model_a.unproject(pts)
+    np.save(tmp_path / "v.npy", v)
+    code = (
+        "import mrcal, numpy as np, json\n"
+        f"m = mrcal.cameramodel('{path}')\n"
+        f"print(json.dumps(mrcal.project(np.load('{tmp_path / 'v.npy'}'), *m.intrinsics()).tolist()))\n"
+    )
+    r = subprocess.run([py, "-c", code], capture_output=True, text=True, check=True)
+    assert np.max(np.abs(np.array(json.loads(r.stdout)) - cv.model_a.project(v))) < 0.01
