@@ -669,7 +669,9 @@ def calibrate(
         the reported projection uncertainty
         (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`). ``False``: no prior
         (without ``board_warp`` and with ``outlier_rejection=False`` the solve is plain OpenCV's);
-        the splined model is always regularised (its smoothness prior is part of the model).
+        the splined model is always regularised (its smoothness prior is part of the model); the
+        fisheye model only with a float (``True`` leaves it unregularised: the default was
+        measured on the pinhole family only).
     board_warp : bool
         Also estimate the board's flex (mrcal's two-parameter ``calobject_warp``, metres at the
         board centre; ``Calibration.board_warp_m``).
@@ -704,7 +706,11 @@ def calibrate(
         )
     # the splined model is always regularised: its smoothness prior is part of the model
     prior_spec: dict[str, Any] | None = {} if splined else None
-    if not splined and regularization is not False and regularization is not None:
+    # True: the default prior, measured on the pinhole family only (the solver's docstring); the
+    # Kannala-Brandt fisheye is solved without one unless a 1-sigma is given (no fisheye
+    # measurement backs a default, and issue 20's planner predicts its unregularised sigma)
+    default_off = regularization is True and model == "fisheye"
+    if not splined and not default_off and regularization is not False and regularization is not None:
         from camoptics.calibration.solver import DISTORTION_PRIOR_SIGMA
 
         sig = DISTORTION_PRIOR_SIGMA if regularization is True else float(regularization)

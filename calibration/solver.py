@@ -104,7 +104,15 @@ lens and 5 of 6 of the k3 = 0 lens; on the k3 = 0.25 lens by nothing (mrcal 2.2'
 corners (12 noise draws: z-scores of mean 0.19, spread 0.98), which is +-40 px at the corners.
 The reported uncertainty covers the truth within 3 sigma at >= 95 % of the grid on every
 centre-only set above (exact and detected corners, 36 sets, 95-100 %), where the estimate's own
-posterior covariance covers 62-100 % on the k3 = 0.25 lens.
+posterior covariance covers 62-100 % on the k3 = 0.25 lens. Re-measured for the k3 = -0.01
+lens (seeds 1-6, detected corners): worst point 4.29 / 1.20 / 0.32 / 10.0 / 8.52 / 2.95 px,
+the reported 3-sigma covering 100 % of the grid on all six (no prior: 4.8 / 43 / 2.3 / 289 /
+334 / 5.5 px, 66-100 %), fx within 0.025 %. Tightening to ``s = 0.05`` would meet the 5 px line
+on all six (4.1 px at worst) but puts 11 px of bias into well-spread views of the k3 = 0.25
+lens (0.1: 4.5 px; no prior: 1.4 px): a loss where the data are good is worse than one where
+they are missing, so 0.1 stays. The default applies to the pinhole family only: these
+measurements say nothing about Kannala-Brandt's k1..k4, and the fisheye model is solved
+without a prior unless ``calibrate(regularization=<1-sigma>)`` asks for one.
 
 The board warp is mrcal's two-parameter flex: the board's z in its own frame is
 ``w_x 4 x_r (1 - x_r) + w_y 4 y_r (1 - y_r)`` with ``x_r, y_r`` in ``[0, 1]`` across the outer

@@ -279,8 +279,8 @@ def _human(s: dict[str, Any]) -> None:
     default=True,
     show_default=True,
     help="Solve with a Gaussian prior on the distortion terms (each coefficient ~ N(0, 0.1^2); "
-    "mrcal-style regularisation); --no-regularize: plain least squares (OpenCV's, mrcal's "
-    "--skip-regularization).",
+    "mrcal-style regularisation; pinhole models: the fisheye model is solved without it); "
+    "--no-regularize: plain least squares (OpenCV's, mrcal's --skip-regularization).",
 )
 @click.option(
     "--board-warp", is_flag=True, help="Also estimate the board's flex (reported in mm)."

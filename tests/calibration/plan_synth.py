@@ -75,7 +75,8 @@ def score(true_model: CameraModel, board, capture: Capture, lens_model: str) -> 
     obs = capture.detections
     cal = intrinsics.calibrate(obs, board, model=lens_model)
     cov = unc.calibration_covariance(cal, obs)
-    s = unc.uncertainty_summary(cov)
+    # what camoptics calibrate reports: the default prior's shrinkage counted as error (issue 19)
+    s = unc.uncertainty_summary(unc.covariance_with_model_error(cal, obs)[0])
     rv_t, tv_t = true_poses_in_detection_frames(obs, cal.view_names, board, capture.truth)
     _, rv_e, tv_e, *_ = unc.calibration_primitives(cal, obs)
     corners = np.stack([v for k, v in unc.named_pixels(true_model.image_size).items() if k != "center"])
