@@ -118,12 +118,20 @@ def views_from_calibration(calibration: Any, observations: Sequence[Any],
                            ) -> tuple[CameraModel, list[CapturedView], list[str]]:
     """The model, the inlier views and the fixed parameter names of a ``Calibration``
     (:func:`camoptics.calibration.intrinsics.calibrate`) and its observations."""
+    from camoptics.calibration.intrinsics import MODEL_FLAGS, held_parameters
     from camoptics.calibration.uncertainty import calibration_primitives
 
     model, rv, tv, objs, imgs, masks = calibration_primitives(calibration, observations)
     views = [CapturedView(r, t, o[m], q[m], n)
              for r, t, o, q, m, n in zip(rv, tv, objs, imgs, masks, calibration.view_names, strict=True)]
     fixed = [n for n in model.param_names if n not in calibration.param_names and n != "fy"]
+    spec = getattr(calibration, "prior", None)
+    if spec and spec.get("coefficient_sigma") is not None and model.lens_model in MODEL_FLAGS:
+        # regularised (calibrate's default): the prediction has no prior, so it holds what the
+        # unregularised solve would (k3 for boards covering under 25 % of the image), as for
+        # planned views (held_parameters)
+        held = held_parameters(model.lens_model, np.concatenate([v.image_points for v in views]), model.image_size)
+        fixed = [n for n in model.param_names if n in fixed or n in held]
     return model, views, fixed
 
 def views_from_detections(model: CameraModel, observations: Sequence[Any]) -> list[CapturedView]:
