@@ -2,12 +2,15 @@
 
 All lengths in metres. The camera frame is x right, y down, z forward (``docs/conventions.md``);
 the image plane sits at distance ``f`` behind the pinhole and image coordinates are expressed as
-the upright (virtual) image at ``z = f``, so ``x' = f x / z`` with no sign flip.
+the upright (virtual) image at ``z = f``, so ``x' = f x / z`` with no sign flip. Projection,
+magnification and vanishing points follow the lecture [1]_; the pinhole size rules are the
+lecture's, Rayleigh's [2]_ and the Airy disk's [3]_.
 
 References
 ----------
-.. [1] EC-364 lecture notes, "Cameras, lenses, radiometry and reflectance" (``seeds/``):
-   perspective projection, image magnification, vanishing points, ideal pinhole size.
+.. [1] K. M. Captain, lecture notes "Cameras, lenses, radiometry and reflectance", EC-364 Computer
+   Vision, SVNIT Surat, slides 5-30 ("Pinhole Camera: Perspective Projection", "Image
+   Magnification", "Vanishing Point", "Ideal Pinhole size").
 .. [2] Lord Rayleigh, "On pin-hole photography", Phil. Mag. 31 (1891) 87-99.
 .. [3] M. Born and E. Wolf, *Principles of Optics*, 7th ed., section 8.5 (the Airy pattern).
 """
@@ -69,7 +72,7 @@ def project_points(points: ArrayLike, focal_length: ArrayLike) -> NDArray[np.flo
 
 
 def pinhole_magnification(focal_length: ArrayLike, distance: ArrayLike) -> float | NDArray[np.float64]:
-    """Magnification ``m = f / z`` of a plane at depth ``z`` seen by a pinhole camera [1]_.
+    """Magnification ``m = f / z`` of a plane at depth ``z`` seen by a pinhole camera [1].
 
     Parameters
     ----------
@@ -94,13 +97,13 @@ def pinhole_magnification(focal_length: ArrayLike, distance: ArrayLike) -> float
 
 
 def area_ratio(focal_length: ArrayLike, distance: ArrayLike) -> float | NDArray[np.float64]:
-    """Image area / object area ``= m^2`` for a fronto-parallel planar object [1]_."""
+    """Image area / object area ``= m^2`` for a fronto-parallel planar object [1]."""
     m = np.asarray(pinhole_magnification(focal_length, distance))
     return scalar_or_array(m * m)
 
 
 def vanishing_point(direction: ArrayLike, focal_length: ArrayLike) -> NDArray[np.float64]:
-    """Vanishing point ``(f lx / lz, f ly / lz)`` of 3-D lines with direction ``l`` [1]_.
+    """Vanishing point ``(f lx / lz, f ly / lz)`` of 3-D lines with direction ``l`` [1].
 
     All parallel lines share it; it is the projection of the point at infinity along ``l``.
 
@@ -148,8 +151,8 @@ def pinhole_diameter(
     wavelength : float or array_like
         Wavelength in metres (550e-9 for green light).
     rule : {"course", "rayleigh", "airy"}
-        ``course``: ``k = 2`` (the lecture [1]_); ``rayleigh``: ``k = 1.9`` [2]_; ``airy``:
-        ``k = sqrt(2.44)``, the pinhole as wide as the Airy disk it produces [3]_.
+        ``course``: ``k = 2`` (the lecture [1]); ``rayleigh``: ``k = 1.9`` [2]; ``airy``:
+        ``k = sqrt(2.44)``, the pinhole as wide as the Airy disk it produces [3].
 
     Returns
     -------
@@ -158,7 +161,7 @@ def pinhole_diameter(
 
     Examples
     --------
-    >>> round(pinhole_diameter(0.1, 550e-9, rule="airy") * 1e3, 5)  # 0.366 mm (ecosystem R15)
+    >>> round(pinhole_diameter(0.1, 550e-9, rule="airy") * 1e3, 5)  # sqrt(2.44 f lambda) = 0.366 mm
     0.36633
     """
     if rule not in PINHOLE_RULES:
