@@ -892,7 +892,6 @@ def covariance_with_model_error(
         projection moves from the reported to the freed solution at the named points,
         mean-frames at infinity).
     """
-    from camoptics.calibration.modelcheck import _held_names
     from camoptics.calibration.solver import (
         SPLINE_UNCERTAINTY_FACTOR,
         UNCERTAINTY_PRIOR_SIGMA,
@@ -907,7 +906,11 @@ def covariance_with_model_error(
     info: dict[str, Any] = {"held_terms": [], "prior_sigma": None, "shift_px": None, "estimate_prior_sigma": s_e}
     model = calibration.model
     splined = model.is_splined and spec is not None
-    full, held = (model, []) if model.is_splined else _held_names(calibration)
+    if model.lens_model == "opencv4":  # opencv5 with k3 held at 0 (the same projection)
+        full, held = model.with_dist(np.r_[model.dist, 0.0], "opencv5"), ["k3"]
+    else:
+        full = model
+        held = [] if model.is_splined else [n for n in model.coefficient_names if n not in calibration.param_names]
     s_u = float(UNCERTAINTY_PRIOR_SIGMA if prior_sigma is None else prior_sigma)
     tight = spec is not None and s_e is not None and float(s_e) * float(spec.get("scale", 1.0)) < s_u
     if not held and not tight and not splined:
