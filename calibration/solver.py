@@ -69,19 +69,19 @@ from the exact projections plus 0.02 px i.i.d. noise (the detector's measured er
 renders: RMS 0.020 px per coordinate, mean 0.0005 px), which separates the detector from the
 model's extrapolation: the two agree in size, so the failures are extrapolation, not detection.
 
-=====================================  =========  =========  =========  =========  =========  =========
-set (lens)                             no prior   s 0.05     s 0.1      s 0.25     s 0.5      mrcal-like
-=====================================  =========  =========  =========  =========  =========  =========
-centre 60 %, 6 seeds, k3 -0.01          24 / 334   1.9 / 4.1  3.6 / 10   5.2 / 17   8.3 / 31   5.1 / 16
-  the same poses, exact corners         10 / 187   5.2 / 13   2.2 / 13   4.0 / 14   7.4 / 22   3.1 / 14
-centre 60 %, 6 seeds, k3 0.25           39 / 44    41 / 47    39 / 46    35 / 55    32 / 82    33 / 52
-  the same poses, exact corners         47 / 57    47 / 57    47 / 58    50 / 63    50 / 74    49 / 60
-centre 60 %, 6 seeds, k3 0              19 / 321   1.9 / 5.2  2.4 / 8.2  4.8 / 13   8.9 / 29   4.7 / 13
-  the same poses, exact corners         7.1 / 132  4.4 / 12   1.8 / 11   3.6 / 12   5.8 / 20   2.8 / 12
-spread over the image, 3 seeds, -0.01   1.6 / 3.9  1.7 / 2.8  1.6 / 3.3  1.6 / 3.8  1.6 / 3.9
-  k3 0.25                               0.8 / 1.4  3.2 / 11   1.4 / 4.5  0.9 / 2.0  0.8 / 1.6
-  k3 0                                  3.6 / 5.1  0.3 / 0.3  1.8 / 2.1  3.2 / 4.3  3.5 / 4.9
-=====================================  =========  =========  =========  =========  =========  =========
+=====================================  ==========  ==========  ==========  ==========  ==========  ==========
+set (lens)                             no prior    s 0.05      s 0.1       s 0.25      s 0.5       mrcal-like
+=====================================  ==========  ==========  ==========  ==========  ==========  ==========
+centre 60 %, 6 seeds, k3 -0.01         24 / 334    1.9 / 4.1   3.6 / 10    5.2 / 17    8.3 / 31    5.1 / 16
+the same poses, exact corners          10 / 187    5.2 / 13    2.2 / 13    4.0 / 14    7.4 / 22    3.1 / 14
+centre 60 %, 6 seeds, k3 0.25          39 / 44     41 / 47     39 / 46     35 / 55     32 / 82     33 / 52
+the same poses, exact corners          47 / 57     47 / 57     47 / 58     50 / 63     50 / 74     49 / 60
+centre 60 %, 6 seeds, k3 0             19 / 321    1.9 / 5.2   2.4 / 8.2   4.8 / 13    8.9 / 29    4.7 / 13
+the same poses, exact corners          7.1 / 132   4.4 / 12    1.8 / 11    3.6 / 12    5.8 / 20    2.8 / 12
+spread over the image, 3 seeds, -0.01  1.6 / 3.9   1.7 / 2.8   1.6 / 3.3   1.6 / 3.8   1.6 / 3.9
+spread, k3 0.25                        0.8 / 1.4   3.2 / 11    1.4 / 4.5   0.9 / 2.0   0.8 / 1.6
+spread, k3 0                           3.6 / 5.1   0.3 / 0.3   1.8 / 2.1   3.2 / 4.3   3.5 / 4.9
+=====================================  ==========  ==========  ==========  ==========  ==========  ==========
 
 ("no prior" is the old default, which fixes k3 at 0 when the boards cover under 25 % of the
 image and leaves it free above: the 300 px failures are sets at 25-26 %. "mrcal-like" is
