@@ -80,7 +80,7 @@ def calibrate_camera(
     *,
     detection: DetectionSettings | None = None,
     outlier_rejection: bool = True,
-    regularization: bool | float = False,
+    regularization: bool | float = True,
     board_warp: bool = False,
     spline_knots: tuple[int, int] = SPLINE_KNOTS,
     cross_validate: bool = False,
@@ -227,7 +227,10 @@ def _summary(cal: Calibration, rep: DetectionReport, no_board: list[str]) -> dic
 
 def _solver_summary(cal: Calibration) -> dict[str, Any]:
     """The regularisation and board-warp part of the summary (warp in mm, as mrcal prints it)."""
-    out: dict[str, Any] = {"regularization": cal.prior}
+    prior = cal.prior
+    if prior and "spline_center" in prior:  # 2 Nx Ny numbers: the summary names their source
+        prior = {**prior, "spline_center": f"the initial {prior.get('spline_center_from')} fit"}
+    out: dict[str, Any] = {"regularization": prior}
     if cal.model.is_splined:  # the control values' 1-sigma would swamp the summary
         out["stddev"] = {k: v for k, v in cal.stddev.items() if k in ("fx", "fy", "cx", "cy")}
     w, sd = cal.board_warp_m, cal.board_warp_std_m
