@@ -34,17 +34,6 @@ predicts held-out views better by more than 5 % in mean square at more than 3 st
 or when the halves differ more than 3x their predicted 1-sigma where the data is; ``overfit``
 when the simpler model predicts held-out views better at more than 3 standard errors; otherwise
 ``adequate``. A held term the data cannot pin down, and a significant residual pattern (p <
-set                                        model       evidence        verdict
-=========================================  ==========  ==============  ===================
-renders of a k3 = 0.25 lens, 5 seeds       opencv4     z 5.5-25        too_simple
-the same renders                           opencv5     ratio 0.2-0.5   adequate
-left*.jpg, right*.jpg (default corners)    opencv5     ratio 0.17, 1.9 adequate
-left*.jpg, tutorial corners                opencv4     z 1.2           adequate, k3 risk
-dyfcalid fisheye set                       fisheye     ratio 1.4       adequate
-the same set                               opencv5     ratio 9.6       too_simple
-ChArUco videos cam_0..cam_3, k3 held       opencv5     z 0.2-2.3       adequate, k3 risk
-=========================================  ==========  ==============  ===================
-=======
 1e-6), are reported as *risks*. The approach is mrcal's (cross-validation, not RMS, judges a lens
 model [1]_); the K-fold scoring follows Hastie et al. [3]_ and the Gauss-Newton step of a freed
 term Hartley and Zisserman [4]_. Measured (``z`` of the held k3, half-vs-half ratio; measured

@@ -280,3 +280,44 @@ def test_no_docstring_or_comment_points_outside_the_repository():
            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
            if _OUTSIDE.search(line)]  # fmt: skip
     assert not bad, "; ".join(bad)
+
+
+def _conflict_lines(text: str) -> list[int]:
+    """Line numbers of merge-conflict markers; a 7-character RST/Markdown title's underline is not one."""
+    lines = text.splitlines()
+    found = []
+    for i, line in enumerate(lines):
+        if line.startswith(("<<<<<<< ", ">>>>>>> ")) or line in ("<<<<<<<", ">>>>>>>"):
+            found.append(i + 1)
+        elif line == "=======" and not (i > 0 and len(lines[i - 1].rstrip()) == 7):
+            found.append(i + 1)
+    return found
+
+
+@pytest.mark.parametrize(
+    ("text", "caught"),
+    [("a\n<<<<<<< HEAD\nb\n=======\nc\n>>>>>>> branch\n", [2, 4, 6]),
+     ("table\n=======\n", [2]),  # a stray separator left in a docstring
+     ("Example\n=======\n\ntext\n", [])],  # a title's underline
+)
+def test_the_conflict_marker_check_finds_what_it_should(text, caught):
+    assert _conflict_lines(text) == caught
+
+
+def test_no_merge_conflict_marker_is_left_in_a_tracked_file():
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True)
+    if files.returncode != 0:
+        pytest.skip("not a git checkout: no list of tracked files")
+    bad = []
+    for name in files.stdout.splitlines():
+        path = ROOT / name
+        if path.suffix.lower() not in {".py", ".md", ".toml", ".txt", ".c", ".pyi", ".yaml", ".cfg", ".sh", ""}:
+            continue
+        if not path.is_file():
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            continue
+        bad += [f"{name}:{n}" for n in _conflict_lines(text)]
+    assert not bad, f"merge-conflict markers left: {bad}"
