@@ -6,7 +6,8 @@ returns), so a bound on their time is a child process. Two kinds of child, chose
 - a **forked child**, when forking is safe: this process runs no other Python thread and holds
   no open video capture (:func:`capture_open`). A fork copies only the calling thread; a lock
   that another *running* thread holds at that moment (the allocator's, a decoder's) stays locked
-  for ever in the child, which then hangs until it is killed: a time-out that depends on timing.
+  for ever in the child (POSIX allows only async-signal-safe calls there [1]_; Python 3.12 warns
+  of it [2]_), which then hangs until it is killed: a time-out that depends on timing.
   That is what a threaded Dask worker (``threads_per_worker > 1``) or FFmpeg's decoding threads
   behind an open ``cv2.VideoCapture`` did to ChArUco detection (7 of 45 frames lost, 11x
   slower, views differing between runs);

@@ -1,6 +1,6 @@
 """Bad input versus bugs: how an exception is told to the user.
 
-The command line has one error boundary (:mod:`camoptics.cli`). It must say "your input is bad"
+The command line has one error boundary (``camoptics.cli``). It must say "your input is bad"
 in one line for every file or value a user can get wrong, and still show a real bug as a bug.
 Python's exception types do not say which is which (a ``TypeError`` can come from a camera file
 whose ``image_width`` is ``null`` or from a slip in our own code), so the *place* decides:

@@ -3,7 +3,7 @@
 Six copies of one image calibrate to fx 913 +- 36 px (the truth is ~533) without a word, because
 each copy counts as an independent view and shrinks the error bars; the same camera given twice
 to ``rig`` reports a 0.000 mm baseline. :func:`find_duplicates` compares files by content (a
-BLAKE2b hash, computed only for files that share their size with another), so a copy, a hard or
+BLAKE2b hash [1]_, computed only for files that share their size with another), so a copy, a hard or
 symbolic link and the same path written twice are all found.
 
 References

@@ -6,8 +6,9 @@ blank 30000 x 30000 PNG is 26 kB on disk but 2.7 GB decoded. Every reader theref
 :func:`check_pixels` with the size its header states *before* it decodes, and refuses images
 larger than :func:`max_pixels` with one line that says how to raise the limit.
 
-The default is Pillow's ``Image.MAX_IMAGE_PIXELS`` (89,478,485 px: a 1 GiB buffer of 24-bit
-pixels), the limit a user of the Python imaging stack already meets; OpenCV's own is 2^30 px.
+The default is Pillow's ``Image.MAX_IMAGE_PIXELS`` [1]_ (89,478,485 px: a 1 GiB buffer of 24-bit
+pixels), the limit a user of the Python imaging stack already meets; OpenCV's own is 2^30 px
+[2]_.
 ``camoptics --max-pixels N`` (or ``--max-pixels`` after any command) raises it for one run,
 :func:`pixel_limit` for a block of Python, and :func:`camoptics.core.batch.run_batch` hands the
 limit in force to its workers (processes and Dask tasks alike).
@@ -15,7 +16,8 @@ limit in force to its workers (processes and Dask tasks alike).
 :func:`image_size` reads the size of an image file from its header alone (Pillow for PNG,
 JPEG, BMP, WebP, PPM and friends; tifffile for TIFF; the text headers of Radiance HDR and PFM by
 hand). :func:`available_memory` and :func:`workers_for_memory` choose how many processes a batch
-of large images can run side by side.
+of large images can run side by side, from the memory the kernel says is available (or the
+cgroup's limit, when lower) [3]_.
 
 References
 ----------

@@ -103,9 +103,10 @@ def test_cam_1_and_cam_2_give_the_same_views_and_K_locally_with_workers_and_on_d
     folder = shared_path("calib", "caliscope_charuco_intrinsic")
     videos = [folder / "cam_1.mp4", folder / "cam_2.mp4"]
     first = _check_deterministic(videos, CALISCOPE_BOARD, min_views=80)
-    # the README's numbers ("Nothing lost, nothing hidden"): 85 views of 96, fx 716.81 px
+    # the README's numbers ("Nothing lost, nothing hidden"): 85 views of 96, fx 717.69 px with the
+    # default distortion prior (716.81 px unregularised)
     assert (first["views_used"], first["views_total"]) == (85, 96)
-    assert first["K"][0][0] == pytest.approx(716.81, abs=0.01)
+    assert first["K"][0][0] == pytest.approx(717.69, abs=0.01)
 
 
 @pytest.mark.slow
