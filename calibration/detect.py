@@ -26,6 +26,7 @@ References
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -37,7 +38,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -276,11 +277,12 @@ def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
             try:  # imagecodecs' libjpeg-turbo: 15 % faster than cv2.imdecode here, same pixels
                 import imagecodecs
 
-                grey = np.asarray(imagecodecs.jpeg8_decode(buf, outcolorspace="GRAY"))
+                # cast: imagecodecs' stubs say bytes; it decodes any buffer, as here a uint8 array
+                grey = np.asarray(imagecodecs.jpeg8_decode(cast(bytes, buf), outcolorspace="GRAY"))
                 if grey.ndim == 3 and grey.shape[2] == 1:
                     grey = grey[..., 0]
             except Exception:  # CMYK, 12-bit or unusual JPEGs: OpenCV's decoder
-                grey = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+                grey = cast("NDArray[Any] | None", cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE))  # stubs: MatLike
             if grey is not None and grey.ndim == 2 and grey.dtype == np.uint8:
                 return np.ascontiguousarray(grey)
     return _to_grey_u8(read_image(path))  # other formats, and the errors for unreadable files
@@ -360,9 +362,9 @@ def _reduced(grey: NDArray[np.uint8], max_side: int) -> tuple[NDArray[np.uint8],
     s = min(1.0, max_side / max(h, w))
     if s >= 1.0:
         return grey, 1.0
-    small = cv2.resize(
+    small = cast("NDArray[np.uint8]", cv2.resize(  # cast: OpenCV's stubs type arrays as MatLike
         grey, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA
-    )
+    ))
     # the exact scale of the resized grid, per axis averaged (they differ by < 1 px)
     return small, 0.5 * (small.shape[1] / w + small.shape[0] / h)
 
@@ -383,7 +385,8 @@ def _coarse(grey: NDArray[np.uint8], max_side: int) -> tuple[NDArray[np.uint8], 
     f = math.ceil(max(h, w) / max_side)
     if f < 2 or min(h, w) // f < 16:
         return None
-    small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA)
+    # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+    small = cast("NDArray[np.uint8]", cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA))
     return small, 1.0 / f
 
 
@@ -832,6 +835,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
                 size = _bounded_size(path, st.timeout_s)
         if d is not None:
             found.append(d)
+    assert size is not None  # every branch above measured it
     result = SourceDetections(
         source=str(path),
         image_size=size,
@@ -1003,7 +1007,7 @@ def diagnose_no_board(
             gg = np.ascontiguousarray(gg[:, ::-1]) if flip else gg
             try:
                 if (
-                    _call_with_time_limit(lambda gg=gg, b=b: detect(gg, b, st), st.timeout_s)
+                    _call_with_time_limit(functools.partial(detect, gg, b, st), st.timeout_s)
                     is not None
                 ):
                     n += 1

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -123,8 +123,8 @@ class SplineConfig:
         """The knot positions ``(u_x of each column, u_y of each row)``."""
         s = self.segments_per_u
         return (
-            (np.arange(self.nx) - (self.nx - 1) / 2.0) / s,
-            (np.arange(self.ny) - (self.ny - 1) / 2.0) / s,
+            (np.arange(self.nx, dtype=np.float64) - (self.nx - 1) / 2.0) / s,
+            (np.arange(self.ny, dtype=np.float64) - (self.ny - 1) / 2.0) / s,
         )
 
     def coefficient_names(self) -> tuple[str, ...]:
@@ -214,7 +214,7 @@ def _locate(i: NDArray[np.float64], n: int, order: int) -> tuple[NDArray[np.int6
 
 def spline_correction(
     u: ArrayLike, coefficients: ArrayLike, cfg: SplineConfig, *, jac: bool = False
-) -> tuple[NDArray[np.float64], ...]:
+) -> tuple[NDArray[Any], ...]:  # float64, and intp for the control indices
     """The correction ``du(u)`` ``(..., 2)``.
 
     With ``jac``, also ``d du / du`` ``(..., 2, 2)``, the flat control-point indices ``(..., S)``
@@ -259,7 +259,7 @@ def spline_correction(
 
 def splined_project(
     p: ArrayLike, coefficients: ArrayLike, cfg: SplineConfig, *, jac: bool = False
-) -> tuple[NDArray[np.float64], ...]:
+) -> tuple[NDArray[Any], ...]:  # float64, and intp for the control indices
     """``u + du(u)`` (normalised, before the camera matrix) of camera-frame points ``(..., 3)``.
 
     With ``jac``, also ``d(u + du)/dp`` ``(..., 2, 3)`` and the control indices and weights of

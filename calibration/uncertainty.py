@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -125,16 +125,16 @@ def project_with_jacobians(
         d_r = np.einsum("nij,njk->nik", dq_dp, _rotate_jacobian(r, P))
         return q, d_int, d_r, dq_dp
     if model.is_fisheye:
-        q, J = cv2.fisheye.projectPoints(
+        q, J = cast("tuple[NDArray[np.float64], NDArray[np.float64]]", cv2.fisheye.projectPoints(
             P[:, None, :], r, t, model.K, model.dist, alpha=model.skew / model.fx
-        )
+        ))  # cast: OpenCV's stubs type arrays as MatLike, without the dtype
         J = J.reshape(n, 2, -1)
         d_int = J[:, :, 0:8]
         d_r, d_t = J[:, :, 8:11], J[:, :, 11:14]
     else:
         if model.skew != 0.0:
             raise ValueError(f"expected a pinhole model with zero skew, got skew {model.skew}")
-        q, J = cv2.projectPoints(P, r, t, model.K, model.dist)
+        q, J = cast("tuple[NDArray[np.float64], NDArray[np.float64]]", cv2.projectPoints(P, r, t, model.K, model.dist))
         J = J.reshape(n, 2, -1)
         d_r, d_t = J[:, :, 0:3], J[:, :, 3:6]
         d_int = J[:, :, 6 : 6 + len(model.param_names)]
@@ -514,7 +514,7 @@ def parameter_covariance(
         Pr[: len(names_int), : len(names_int)] = L.T @ L
     Prf = E.T @ Pr @ E
     given_sigma = sigma_px is not None
-    if not given_sigma:
+    if sigma_px is None:  # not given_sigma
         denom = n_res - n_free if dof_correction else n_res
         sigma_px = math.sqrt(ssr / denom)
     for _ in range(1 if given_sigma or not np.any(Prf) or not dof_correction else 4):
@@ -820,7 +820,7 @@ def calibration_primitives(
                 f"view {o.name}: expected {len(m)} points as in the calibration, got {len(o.image_points)}"
             )
     T = np.asarray(calibration.T_cam_board, dtype=np.float64).reshape(-1, 4, 4)
-    rvecs = np.stack([cv2.Rodrigues(t[:3, :3])[0].ravel() for t in T])
+    rvecs: NDArray[np.float64] = np.stack([np.asarray(cv2.Rodrigues(t[:3, :3])[0], np.float64).ravel() for t in T])
     tvecs = T[:, :3, 3].copy()
     objs = [np.asarray(o.object_points, np.float64) for o in used]
     imgs = [np.asarray(o.image_points, np.float64) for o in used]

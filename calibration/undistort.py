@@ -22,7 +22,7 @@ References
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,9 +43,11 @@ _INTERP = {"nearest": 0, "linear": 1, "cubic": 2, "lanczos": 4}  # cv2.INTER_* v
 #: Largest field angle an undistorted (pinhole) image keeps by default for a fisheye: 70 degrees
 #: (tan 70 = 2.7; nearer 90 degrees the periphery is stretched without bound).
 FISHEYE_MAX_ANGLE = math.radians(70.0)
+# cast target of OpenCV's map tables: its stubs type arrays as MatLike, without the dtype
+_Maps = tuple[NDArray[np.float32], NDArray[np.float32]]
 
 
-def _border_rays(model: CameraModel, n: int, max_angle: float | None) -> NDArray[np.float64]:
+def _border_rays(model: CameraModel, n: int, max_angle: float | None) -> dict[str, NDArray[np.float64]]:
     """Undistorted normalised coordinates of a (n x n) grid's outer ring, kept in the valid region.
 
     Border points outside the valid region are pulled back, along their direction in the
@@ -62,7 +64,7 @@ def _border_rays(model: CameraModel, n: int, max_angle: float | None) -> NDArray
         "right": np.stack([np.full(n, w - 1.0), ys], -1),
     }
     va = model._valid_angles
-    out = {}
+    out: dict[str, NDArray[np.float64]] = {}
     for side, px in rings.items():
         q = model._pixels_to_normalised(px)
         inside = va.contains(q)
@@ -82,7 +84,7 @@ def _border_rays(model: CameraModel, n: int, max_angle: float | None) -> NDArray
             r = np.tan(np.minimum(theta, cap))
             scale = np.where(rxy > 0, r / np.where(rxy > 0, rxy, 1.0), 0.0)
         out[side] = rays[:, :2] * scale[:, None]
-    return out  # type: ignore[return-value]
+    return out
 
 
 def new_camera_matrix(
@@ -270,13 +272,13 @@ class Undistorter:
             np.nan_to_num(map_x, copy=False, nan=-1.0)
             np.nan_to_num(map_y, copy=False, nan=-1.0)
         elif model.is_fisheye:
-            map_x, map_y = cv2.fisheye.initUndistortRectifyMap(
+            map_x, map_y = cast(_Maps, cv2.fisheye.initUndistortRectifyMap(
                 model.K, model.dist, np.eye(3), new_model.K, size, cv2.CV_32FC1
-            )
+            ))
         else:
-            map_x, map_y = cv2.initUndistortRectifyMap(
+            map_x, map_y = cast(_Maps, cv2.initUndistortRectifyMap(
                 model.K, model.dist, None, new_model.K, size, cv2.CV_32FC1
-            )
+            ))
         # Mask output pixels whose rays lie beyond the fold: there the forward map lands back
         # inside the image and would paint a second, wrong copy of it.
         if np.any(model._valid_angles.folded):
@@ -319,6 +321,8 @@ class Undistorter:
             # everything without a true source is set to border_value afterwards.
             # float images keep the float tables (sub-1/32-px positions matter for linear data)
             exact = a.dtype.kind == "f" or flag == _INTERP["lanczos"]
+            m1: NDArray[Any]
+            m2: NDArray[Any]
             if exact:
                 m1, m2 = self.map_x, self.map_y
             else:

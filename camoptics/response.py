@@ -244,6 +244,7 @@ def response(
 
     def human() -> None:
         q = curve.quality
+        assert q is not None  # calibrate_response always measures it
         rows = [
             ("method", f"{curve.method} ({curve.bit_depth}-bit, {curve.levels} levels)"),
             ("exposures", f"{len(times)} from {source}: " + ", ".join(f"{t:.4g}s" for t in times)),
@@ -478,6 +479,7 @@ def _demo(workdir: Path, echo: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for method in ("debevec1997", "robertson2003", "mitsunaga1999"):
         curve = calibrate_response(imgs, times, method=method)
+        assert curve.quality is not None  # calibrate_response always measures it
         d = np.log(curve.inverse_response[10:246]) - np.log(inv_true[10:246])[:, None]
         d -= d.mean(axis=0)
         rms = np.sqrt(np.mean(d**2, axis=0))

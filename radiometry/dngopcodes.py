@@ -298,7 +298,7 @@ def _gain_map(img: NDArray[np.float32], p: dict[str, Any], scale: float) -> None
         return
     for plane in _plane_range(p, n):
         g = gain_map_values(p, rows, cols, h, w, min(plane, p["map_planes"] - 1))
-        v[np.ix_(rows, cols, [plane])] *= g[..., None].astype(np.float32)
+        v[np.ix_(rows, cols, np.array([plane]))] *= g[..., None].astype(np.float32)
 
 
 def _map_polynomial(img: NDArray[np.float32], p: dict[str, Any], scale: float, stage: int) -> None:
@@ -308,11 +308,11 @@ def _map_polynomial(img: NDArray[np.float32], p: dict[str, Any], scale: float, s
     norm = 65535.0 if stage == 1 else 1.0  # stage 1 holds integers; the polynomial works on 0..1
     c = p["coefficients"]
     for plane in _plane_range(p, n):
-        x = v[np.ix_(rows, cols, [plane])].astype(np.float64) / norm
+        x = v[np.ix_(rows, cols, np.array([plane]))].astype(np.float64) / norm
         y = np.zeros_like(x)
         for coef in reversed(c):
             y = y * x + coef
-        v[np.ix_(rows, cols, [plane])] = (y * norm).astype(np.float32)
+        v[np.ix_(rows, cols, np.array([plane]))] = (y * norm).astype(np.float32)
 
 
 def _map_table(img: NDArray[np.float32], p: dict[str, Any], scale: float, stage: int) -> None:
@@ -323,10 +323,10 @@ def _map_table(img: NDArray[np.float32], p: dict[str, Any], scale: float, stage:
     full = np.full(65536, table[-1])
     full[: table.size] = table
     for plane in _plane_range(p, n):
-        x = v[np.ix_(rows, cols, [plane])].astype(np.float64)
+        x = v[np.ix_(rows, cols, np.array([plane]))].astype(np.float64)
         idx = np.clip(np.rint(x if stage == 1 else x * 65535.0), 0, 65535).astype(np.int64)
         out = full[idx] if stage == 1 else full[idx] / 65535.0
-        v[np.ix_(rows, cols, [plane])] = out.astype(np.float32)
+        v[np.ix_(rows, cols, np.array([plane]))] = out.astype(np.float32)
 
 
 def _per_line(img: NDArray[np.float32], p: dict[str, Any], scale: float, op_id: int) -> None:
@@ -340,9 +340,9 @@ def _per_line(img: NDArray[np.float32], p: dict[str, Any], scale: float, op_id: 
     per = vals[: along.size]
     shape = (-1, 1, 1) if op_id in (10, 12) else (1, -1, 1)
     for plane in _plane_range(p, n):
-        blk = v[np.ix_(rows, cols, [plane])].astype(np.float64)
+        blk = v[np.ix_(rows, cols, np.array([plane]))].astype(np.float64)
         blk = blk + per.reshape(shape) if op_id in (10, 11) else blk * per.reshape(shape)
-        v[np.ix_(rows, cols, [plane])] = blk.astype(np.float32)
+        v[np.ix_(rows, cols, np.array([plane]))] = blk.astype(np.float32)
 
 
 def _corner_radius(cx: float, cy: float, w: float, h: float) -> float:

@@ -63,7 +63,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -115,7 +115,8 @@ class HDRMerge:
 
 
 def _code_weights(
-    levels01: NDArray[np.float64], weighting: str, black: float, saturation: float
+    levels01: NDArray[np.floating[Any]], weighting: str, black: float | NDArray[np.float64],
+    saturation: float | NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """Weights of normalised values in [0, 1]: hat (Debevec) or Gaussian (Robertson).
 
@@ -172,8 +173,8 @@ def estimate_linear_noise(
         r = x1 - k * x0
         edges = np.quantile(x1, np.linspace(0.02, 0.98, 17))
         idx = np.digitize(x1, edges[1:-1])
-        for b in range(16):
-            sel = idx == b
+        for bin_ in range(16):
+            sel = idx == bin_
             if np.count_nonzero(sel) < 200:
                 continue
             rr = r[sel]
@@ -280,7 +281,7 @@ def align_mtb(
             shifts.append((0, 0))
             continue
         dx, dy = (int(v) for v in mtb.calculateShift(g_ref, grey8(im)))
-        M = np.float32([[1, 0, dx], [0, 1, dy]])
+        M = np.array([[1, 0, dx], [0, 1, dy]], np.float32)
         warped = cv2.warpAffine(
             im,
             M,
@@ -406,8 +407,8 @@ def merge_hdr(
         else:
             codes01 = [im.astype(np.float32) for im in imgs]
         lin = codes01
-        lo = np.float64(0.0 if black is None else black)
-        hi = np.float64(0.98 if saturation is None else saturation)
+        lo = np.asarray(0.0 if black is None else black, np.float64)
+        hi = np.asarray(0.98 if saturation is None else saturation, np.float64)
         info["black_fraction"] = float(lo)
         info["saturation_fraction"] = float(hi)
     shape = lin[0].shape
@@ -417,7 +418,7 @@ def merge_hdr(
     # the observation mask along exposures (as camoptics.radiometry.response._stack.observation_mask):
     # saturated at a shorter exposure -> not an observation at any longer one, and the same
     # for black towards the shorter exposures
-    valid: list[NDArray[np.bool_] | None] = [None] * len(imgs)
+    valid = cast("list[NDArray[np.bool_]]", [None] * len(imgs))  # the loop over order fills every j
     sat_before = np.zeros(shape, bool)
     for j in order:
         sat_j = codes01[j] >= hi_b
@@ -555,7 +556,7 @@ def merge_raw(
         for p in paths
     ]
     if exposure_times is None:
-        times = [d.info.exif.exposure_s for d in decoded]
+        times = [d.info.exif.exposure_s or 0.0 for d in decoded]  # None -> 0.0: refused below
         missing = [str(p) for p, v in zip(paths, times, strict=True) if not v]
         if missing:
             raise ValueError(
@@ -619,7 +620,8 @@ def write_hdr(
     out = img
     if img.ndim == 2:
         out = np.repeat(img[..., None], 3, axis=2)
-    out = cv2.cvtColor(np.ascontiguousarray(out[..., :3]), cv2.COLOR_RGB2BGR)
+    # cast: OpenCV's stubs type every result as MatLike, without the dtype
+    out = cast("NDArray[np.float32]", cv2.cvtColor(np.ascontiguousarray(out[..., :3]), cv2.COLOR_RGB2BGR))
     with atomic_path(p) as tmp:
         if not cv2.imwrite(str(tmp), out):
             raise ValueError(f"{p}: OpenCV could not write this {suffix} file")
@@ -638,6 +640,7 @@ def _write_exr(p: Path, img: NDArray[np.float32], exr_type: str) -> Path:
         ) from exc
     if exr_type not in ("half", "float"):
         raise ValueError(f'expected exr_type "half" or "float", got {exr_type!r}')
+    data: NDArray[np.float16] | NDArray[np.float32]
     if exr_type == "half":
         top = float(np.abs(img).max()) if img.size else 0.0
         if top > 65504.0:

@@ -48,7 +48,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -718,7 +718,8 @@ def flat_field_residual(
     -------
     FlatFieldResidual
     """
-    frames = [np.asarray(flats)] if isinstance(flats, np.ndarray) else [np.asarray(f) for f in flats]
+    frames = ([np.asarray(flats)] if isinstance(flats, np.ndarray)
+              else [np.asarray(f) for f in cast("Sequence[ArrayLike]", flats)])
     flat = average_frames(frames, darks).astype(np.float64)
     if flat.ndim == 2:
         flat = flat[..., None]
@@ -743,7 +744,7 @@ def _pinhole_camera(size: tuple[int, int], centre: tuple[float, float], a: float
 
     f = _half_diagonal(size) / math.sqrt(a)
     K = [[f, 0.0, centre[0]], [0.0, f, centre[1]], [0.0, 0.0, 1.0]]
-    return CameraModel(size, K, [0.0, 0.0, 0.0, 0.0, 0.0], "opencv5")
+    return CameraModel(size, np.array(K), np.zeros(5), "opencv5")
 
 
 def _fit_tiles(
@@ -799,7 +800,7 @@ def _fit_tiles(
 
     # the two or three nonlinear parameters are found on every other tile in each direction
     # (plenty for them, and 4x faster); the linear ones then on every tile
-    sub = np.zeros(med.shape[:2], dtype=bool)
+    sub: NDArray[np.bool_] = np.zeros(med.shape[:2], dtype=bool)
     sub[::2, ::2] = True
     sub = sub.ravel()
     p = np.array([*(c0 if fit_centre else ()), *((0.5,) if pinhole else ())], dtype=np.float64)
@@ -896,8 +897,9 @@ def fit_vignetting(
         Bad input, or a fit whose residual beyond noise exceeds ``max_residual`` (the message
         says whether a camera model (``--camera``) or a measured flat is the remedy).
     """
-    frames = [np.asarray(flats)] if isinstance(flats, np.ndarray) else [np.asarray(f) for f in flats]
-    flat = average_frames(frames, darks)
+    frames = ([np.asarray(flats)] if isinstance(flats, np.ndarray)
+              else [np.asarray(f) for f in cast("Sequence[ArrayLike]", flats)])
+    flat: NDArray[np.floating[Any]] = average_frames(frames, darks)
     if flat.ndim == 2:
         flat = flat[..., None]
     h, w, nch = flat.shape
@@ -937,9 +939,10 @@ def fit_vignetting(
     elif pinhole and a > 1e-9:
         cam_dict = _pinhole_camera(size, (cx, cy), a).to_dict()
         natural = f"cos^4 of a distortion-free pinhole of fitted focal length {hd / math.sqrt(a):.1f} px (no camera)"
+    k3 = cast("tuple[tuple[float, float, float], ...]", tuple(tuple(float(v) for v in r) for r in k))
     provisional = VignettingModel(
         size,
-        (VignettingEntry(k=tuple(tuple(float(v) for v in r) for r in k), centre_px=(cx, cy), camera=cam_dict),),  # type: ignore[arg-type]
+        (VignettingEntry(k=k3, centre_px=(cx, cy), camera=cam_dict),),  # type: ignore[arg-type]
         cos4=cam_dict is not None,
     )
     fall = provisional.falloff(out_size=(w, h), channels=nch).astype(np.float64)

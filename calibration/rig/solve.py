@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -164,7 +164,8 @@ class _Problem:
                 d_b = np.eye(6)
             else:
                 o = self.ext_off[c]
-                rv, tv, *d = cv2.composeRT(rb, tb, x[o : o + 3], x[o + 3 : o + 6])
+                # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+                rv, tv, *d = cast("list[NDArray[np.float64]]", cv2.composeRT(rb, tb, x[o : o + 3], x[o + 3 : o + 6]))
                 # d(rv, tv) / d(rb, tb) and / d(rc, tc): composeRT's dr3/dr1, dr3/dt1, dr3/dr2,
                 # dr3/dt2, dt3/dr1, dt3/dt1, dt3/dr2, dt3/dt2
                 d_b = np.zeros((6, 6))
@@ -370,14 +371,14 @@ def calibrate_rig(
     prob = _Problem(models, ref, keys, P, ci, fi, pi, ob)
     x = prob.pack(models, T_cam_ref, T_ref_board)  # type: ignore[arg-type]
     fixed = np.zeros(prob.n, dtype=bool)
-    for c, it in enumerate(inits):
-        fixed[prob.intr_off[c] : prob.intr_off[c + 1]] = fix_intrinsics | ~it.free
+    for ic, it in enumerate(inits):
+        fixed[prob.intr_off[ic] : prob.intr_off[ic + 1]] = fix_intrinsics | ~it.free
     inlier = np.ones(ci.size, dtype=bool)
     if outlier_rejection:
         kidx = {k: i for i, k in enumerate(keys)}
-        for c, it in enumerate(inits):
-            for k, bad in it.outliers.items():
-                inlier[(ci == c) & (fi == kidx[k]) & np.isin(pi, bad)] = False
+        for ic, it in enumerate(inits):
+            for k, bad_ids in it.outliers.items():
+                inlier[(ci == ic) & (fi == kidx[k]) & np.isin(pi, bad_ids)] = False
     free = ~fixed
 
     rounds = 0
@@ -414,8 +415,8 @@ def calibrate_rig(
         elif uncertainty == "jackknife":
             stds.append(_jackknife_stds(prob, x, free))
             method = "the larger of the i.i.d. sigma^2 (J^T J)^-1 and the leave-one-frame-out jackknife"
-    best = _max_stds(stds)
-    return _result(prob, x, best, sigma, cams, (ci, fi, pi, ob), inlier, tree, rounds, board, method,
+    best_stds = _max_stds(stds)
+    return _result(prob, x, best_stds, sigma, cams, (ci, fi, pi, ob), inlier, tree, rounds, board, method,
                    stds[0]["baseline"], stds[1]["baseline"] if len(stds) > 1 else {})  # fmt: skip
 
 
@@ -658,4 +659,4 @@ def _baseline_std(
         e = np.zeros(len(idx))
         e[j] = 1e-7
         g[j] = (base(v0 + e) - base(v0 - e)) / 2e-7
-    return float(math.sqrt(max(0.0, g @ cov[np.ix_(idx, idx)] @ g)))
+    return float(math.sqrt(max(0.0, float(g @ cov[np.ix_(idx, idx)] @ g))))
