@@ -388,7 +388,7 @@ def assess(
     if np.isfinite(rmsmap).any():
         hot = np.nanmax(rmsmap)
         if hot > 3.0 * med and np.isfinite(med):
-            j, i = np.unravel_index(np.nanargmax(rmsmap), rmsmap.shape)
+            j, i = (int(v) for v in np.unravel_index(np.nanargmax(rmsmap), rmsmap.shape))
             zone = ZONES[min(2, j * 3 // rmsmap.shape[0])][min(2, i * 3 // rmsmap.shape[1])]
             advice.append(
                 f"Residuals in the {zone} reach an RMS of {hot:.2g} px (median view {med:.2g} px): "

@@ -274,6 +274,7 @@ def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     if p.suffix.lower() in {".jpg", ".jpeg"} and p.is_file():
         buf = np.fromfile(p, dtype=np.uint8)
         if buf.size:
+            grey: NDArray[Any] | None
             try:  # imagecodecs' libjpeg-turbo: 15 % faster than cv2.imdecode here, same pixels
                 import imagecodecs
 

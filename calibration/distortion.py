@@ -29,6 +29,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -163,7 +164,7 @@ def tilt_matrix(tx: float, ty: float) -> NDArray[np.float64]:
     return proj_z @ rot_xy
 
 
-def _apply_h(M: NDArray[np.float64], xy: NDArray[np.float64]) -> NDArray[np.float64]:
+def _apply_h(M: NDArray[np.floating[Any]], xy: NDArray[np.float64]) -> NDArray[np.float64]:
     w = M[2, 0] * xy[..., 0] + M[2, 1] * xy[..., 1] + M[2, 2]
     w = np.where(w != 0.0, w, 1.0)  # OpenCV: invProj = vecTilt(2) ? 1/vecTilt(2) : 1
     x = (M[0, 0] * xy[..., 0] + M[0, 1] * xy[..., 1] + M[0, 2]) / w
@@ -593,7 +594,7 @@ def valid_field_angles(
     m = u.shape[0]
     with np.errstate(all="ignore"):  # a zero rational denominator is detected, not warned about
         b = bad(np.broadcast_to(theta, (m, theta.size)))
-        folded = b.any(axis=1)
+        folded = np.asarray(b.any(axis=1))
         first = np.where(folded, b.argmax(axis=1), theta.size)
         lo = np.where(first > 0, theta[np.maximum(first - 1, 0)], 0.0)
         hi = np.where(folded, theta[np.minimum(first, theta.size - 1)], search_limit)
@@ -653,7 +654,7 @@ def _splined_valid_angles(
     m = n_directions
     with np.errstate(all="ignore"):
         b = bad(np.broadcast_to(theta, (m, theta.size)))
-        folded = b.any(axis=1)
+        folded = np.asarray(b.any(axis=1))
         first = np.where(folded, b.argmax(axis=1), theta.size)
         lo = np.where(first > 0, theta[np.maximum(first - 1, 0)], 0.0)
         hi = np.where(folded, theta[np.minimum(first, theta.size - 1)], search_limit)

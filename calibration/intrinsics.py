@@ -36,7 +36,7 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -316,12 +316,13 @@ def _solve_pinhole(
         extra.append("CALIB_FIX_ASPECT_RATIO")
         K0 = np.eye(3)
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    # cast: OpenCV's stubs require the camera matrix and coefficients, which it allocates for None
     out = cv2.calibrateCameraExtended(
         [o.astype(np.float32) for o in obj],
         [i.astype(np.float32) for i in img],
         size,
-        K0,
-        None,
+        cast(Any, K0),
+        cast(Any, None),
         flags=_flags(model, extra),
         criteria=crit,
     )
@@ -332,8 +333,8 @@ def _solve_pinhole(
     return _Solve(
         np.asarray(K, np.float64),
         d,
-        [np.asarray(r).reshape(3) for r in rv],
-        [np.asarray(t).reshape(3) for t in tv],
+        [np.asarray(r, np.float64).reshape(3) for r in rv],
+        [np.asarray(t, np.float64).reshape(3) for t in tv],
     )
 
 
@@ -399,8 +400,8 @@ def _solve_fisheye(
     return _Solve(
         np.asarray(K, np.float64),
         np.asarray(D, np.float64).ravel(),
-        [np.asarray(r).reshape(3) for r in rv],
-        [np.asarray(t).reshape(3) for t in tv],
+        [np.asarray(r, np.float64).reshape(3) for r in rv],
+        [np.asarray(t, np.float64).reshape(3) for t in tv],
     )
 
 
@@ -932,7 +933,7 @@ def held_parameters(model: str, image_points: NDArray[np.float64], image_size: t
     if model not in MODEL_FLAGS:
         raise ValueError(f"model must be one of {', '.join(MODEL_FLAGS)}, got {model!r}")
     pts = np.asarray(image_points, np.float64).reshape(-1, 2)
-    level = 1 if pts.size == 0 or _coverage(pts, tuple(image_size)) < 0.25 else 0
+    level = 1 if pts.size == 0 or _coverage(pts, cast("tuple[int, int]", tuple(image_size))) < 0.25 else 0
     names: set[str] = set()
     for f in _fixed_for(model, level):
         names.update(_FIXED_NAMES.get(f, ()))

@@ -796,7 +796,7 @@ def _check_model(
                 sig[key], shift[key], free[key] = s0, sh, fr
 
         def worst(values: Mapping[str, float | None]) -> tuple[str | None, float]:
-            ratios = {k: v / sig[k] for k, v in values.items() if v is not None and sig.get(k)}
+            ratios = {k: v / s for k, v in values.items() if v is not None and (s := sig.get(k))}
             k = max(ratios, key=ratios.__getitem__, default=None)
             return k, (ratios[k] if k is not None else 0.0)
 

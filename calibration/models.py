@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -79,6 +80,12 @@ class CameraModel:
     K: NDArray[np.float64]
     dist: NDArray[np.float64] = field(default_factory=lambda: np.zeros(5))
     lens_model: str = None  # type: ignore[assignment]  # None: inferred from len(dist), pinhole
+
+    if TYPE_CHECKING:  # what the generated __init__ takes: __post_init__ converts and checks it
+
+        def __init__(
+            self, image_size: Sequence[int], K: ArrayLike, dist: ArrayLike = ..., lens_model: str | None = None
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         size = tuple(int(v) for v in np.asarray(self.image_size).ravel())

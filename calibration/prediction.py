@@ -469,18 +469,20 @@ def planning_model(model: CameraModel, data_px: ArrayLike | None = None, *,
     if not folds:
         if not trend_ok or noise_px is None:
             return model, None
+        assert trend is not None  # trend_ok
         corners = np.stack([v for k, v in named_pixels(model.image_size).items() if k != "center"])
         pred = CapturePredictor(model, noise_px, corners, prior=False)
         for v in views:
             pred.add(v)
         sig = pred.sigma()  # inf when the views do not constrain every term: nothing rules the trend out
-        gap = np.linalg.norm(trend.project(model.unproject(corners)) - corners, axis=1)  # type: ignore[union-attr]
+        gap = np.linalg.norm(trend.project(model.unproject(corners)) - corners, axis=1)
         if np.any(gap >= 3.0 * sig):  # a NaN sigma (outside the valid region) rules nothing out
             return model, None
         return trend, ("the estimate is not determined at the image corners (the trend of its distortion where "
                        f"the boards were is within 3 sigma there: {', '.join(f'{g:.2g}' for g in gap)} px); planned "
                        "with that trend extrapolated (rough: re-plan after the first planned views)")
     if trend_ok:
+        assert trend is not None  # trend_ok
         return trend, (f"the {model.lens_model} estimate folds inside the image; planned with its radial trend "
                        "where the boards were, extrapolated to the corners (rough: re-plan after the first "
                        "planned views)")

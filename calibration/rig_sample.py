@@ -27,11 +27,11 @@ def sample_rig() -> tuple[list[CameraModel], list[NDArray[np.float64]], list[str
     cam2 a fisheye 15 cm to the right, turned 30 deg)."""
     from scipy.spatial.transform import Rotation
 
-    cam0 = CameraModel((640, 480), [[520.0, 0, 321.4], [0, 519.2, 238.9], [0, 0, 1]],
+    cam0 = CameraModel((640, 480), [[520.0, 0.0, 321.4], [0.0, 519.2, 238.9], [0.0, 0.0, 1.0]],
                        [-0.24, 0.08, 0.0006, -0.0004, -0.01], "opencv5")  # fmt: skip
-    cam1 = CameraModel((640, 480), [[505.0, 0, 316.2], [0, 505.9, 243.1], [0, 0, 1]],
+    cam1 = CameraModel((640, 480), [[505.0, 0.0, 316.2], [0.0, 505.9, 243.1], [0.0, 0.0, 1.0]],
                        [-0.21, 0.06, -0.0005, 0.0003, 0.0], "opencv5")  # fmt: skip
-    cam2 = CameraModel((640, 480), [[230.0, 0, 319.0], [0, 229.4, 240.6], [0, 0, 1]],
+    cam2 = CameraModel((640, 480), [[230.0, 0.0, 319.0], [0.0, 229.4, 240.6], [0.0, 0.0, 1.0]],
                        [0.03, -0.01, 0.004, -0.001], "fisheye")  # fmt: skip
 
     def T(rv_deg: list[float], t: list[float]) -> NDArray[np.float64]:
@@ -62,7 +62,8 @@ def sample_board_poses(
     rng = np.random.default_rng(seed)
     P = board.object_points()
     centre = P.mean(axis=0)
-    poses, seen = [], []
+    poses: list[NDArray[np.float64]] = []
+    seen: list[list[bool]] = []
     tries = 0
     while len(poses) < n_frames and tries < 20000:
         tries += 1

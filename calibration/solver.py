@@ -62,7 +62,7 @@ import contextlib
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -518,4 +518,5 @@ def single_threaded_blas() -> Iterator[None]:
 def _rodrigues(rvec: NDArray[np.float64]) -> NDArray[np.float64]:
     import cv2
 
-    return cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))[0]
+    # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+    return cast("NDArray[np.float64]", cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))[0])

@@ -19,7 +19,7 @@ References
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -29,6 +29,7 @@ from camoptics.calibration.models import CameraModel
 __all__ = ["StereoRectifier"]
 
 _INTERP = {"nearest": 0, "linear": 1, "cubic": 2, "lanczos": 4}
+_Maps = tuple[NDArray[np.float32], NDArray[np.float32]]  # cast target of OpenCV's map tables
 
 
 class StereoRectifier:
@@ -111,8 +112,8 @@ class StereoRectifier:
                 flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha, newImageSize=size,
             )  # fmt: skip
             self.method = "cv2.stereoRectify" + (" (mixed pair: rotations only)" if mixed else "")
-        self.R1, self.R2 = np.asarray(R1), np.asarray(R2)
-        self.P1, self.P2, self.Q = np.asarray(P1), np.asarray(P2), np.asarray(Q)
+        self.R1, self.R2 = np.asarray(R1, np.float64), np.asarray(R2, np.float64)  # float64 already
+        self.P1, self.P2, self.Q = np.asarray(P1, np.float64), np.asarray(P2, np.float64), np.asarray(Q, np.float64)
         self.size = (int(size[0]), int(size[1]))
         self.maps = (
             self._map(left, self.R1, self.P1),
@@ -132,9 +133,10 @@ class StereoRectifier:
     ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         import cv2
 
+        # cast: OpenCV's stubs type arrays as MatLike, without the dtype
         if cam.is_fisheye:
-            return cv2.fisheye.initUndistortRectifyMap(cam.K, cam.dist, R, P, self.size, cv2.CV_32FC1)
-        return cv2.initUndistortRectifyMap(cam.K, cam.dist, R, P, self.size, cv2.CV_32FC1)
+            return cast(_Maps, cv2.fisheye.initUndistortRectifyMap(cam.K, cam.dist, R, P, self.size, cv2.CV_32FC1))
+        return cast(_Maps, cv2.initUndistortRectifyMap(cam.K, cam.dist, R, P, self.size, cv2.CV_32FC1))
 
     @property
     def baseline(self) -> float:

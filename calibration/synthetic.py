@@ -32,7 +32,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,7 +82,7 @@ class _RayField:
         gx, gy = np.meshgrid(self.xs, self.ys)
         R = model.unproject(np.stack([gx, gy], axis=-1))
         bad = ~np.isfinite(R).all(axis=-1)
-        self.unsafe = binary_dilation(bad, iterations=4) if bad.any() else bad
+        self.unsafe: NDArray[np.bool_] = np.asarray(binary_dilation(bad, iterations=4) if bad.any() else bad)
         if bad.any():
             if bad.all():
                 raise ValueError("the camera model cannot unproject any pixel")
@@ -253,7 +253,7 @@ def render_view(
         rr = ((xx - model.cx) ** 2 + (yy - model.cy) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
         out *= (1.0 - float(vignetting) * rr).astype(np.float32)
     if blur_sigma_px > 0:
-        out = cv2.GaussianBlur(out, (0, 0), float(blur_sigma_px))
+        out = cast("NDArray[np.float32]", cv2.GaussianBlur(out, (0, 0), float(blur_sigma_px)))  # stubs: MatLike
     if noise_sigma > 0:
         rng = rng or np.random.default_rng(0)
         out += rng.normal(0.0, noise_sigma, out.shape).astype(np.float32)
@@ -265,7 +265,7 @@ def render_view(
 def _rot(axis: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
     import cv2
 
-    return cv2.Rodrigues(np.asarray(axis, np.float64) * angle)[0]
+    return cast("NDArray[np.float64]", cv2.Rodrigues(np.asarray(axis, np.float64) * angle)[0])  # stubs: MatLike
 
 
 def random_poses(

@@ -35,7 +35,7 @@ import os
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -564,8 +564,8 @@ def board_from_dict(d: dict[str, Any]) -> Board:
         )
     if kind == "charuco":
         return Charuco(
-            int(d.get("squares_x", d.get("columns"))),
-            int(d.get("squares_y", d.get("rows"))),
+            int(d["squares_x"] if "squares_x" in d else d["columns"]),  # a missing key: KeyError, reported
+            int(d["squares_y"] if "squares_y" in d else d["rows"]),
             _length(d, "square_m", "square"),
             _length(d, "marker_m", "marker"),
             str(d["dictionary"]).upper(),
@@ -667,7 +667,7 @@ def render_board_image(
     tex = board.texture(fine, margin_units).image
     scale = px_unit / fine
     size = (round(tex.shape[1] * scale), round(tex.shape[0] * scale))
-    return cv2.resize(tex, size, interpolation=cv2.INTER_AREA)
+    return cast("NDArray[np.uint8]", cv2.resize(tex, size, interpolation=cv2.INTER_AREA))  # stubs: MatLike
 
 
 def save_board_figure(

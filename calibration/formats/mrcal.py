@@ -174,7 +174,7 @@ def read_mrcal(path: str | os.PathLike[str]) -> CameraFile:
             f"{p}: mrcal lens model {name} has no OpenCV equivalent; expected LENSMODEL_PINHOLE, "
             "LENSMODEL_OPENCV4/5/8/12 or LENSMODEL_SPLINED_STEREOGRAPHIC_..."
         )
-    want = cfg.n_coefficients if lens.startswith("splined") else LENS_MODELS[lens]
+    want = cfg.n_coefficients if cfg is not None else LENS_MODELS[lens]  # cfg: the splined models
     if d.size != want:
         raise ValueError(f"{p}: {name} needs {4 + want} intrinsics, got {intr.size}")
     fx, fy, cx, cy = intr[:4]

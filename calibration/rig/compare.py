@@ -6,7 +6,7 @@ the same observations as :func:`camoptics.calibration.rig.calibrate_rig` and com
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -69,12 +69,13 @@ def compare_calibrate_multiview(
          for c in cameras], dtype=np.uint8,
     )  # fmt: skip
     sizes = np.array([c.image_size for c in cameras], dtype=np.int32)
-    Ks = [np.eye(3) for _ in cameras]
-    Ds = [np.zeros((1, 5)) for c in cameras]  # 5 for every model: OpenCV 5.1 asserts otherwise
+    Ks: Sequence[Any] = [np.eye(3) for _ in cameras]
+    Ds: Sequence[Any] = [np.zeros((1, 5)) for c in cameras]  # 5 for every model: OpenCV 5.1 asserts otherwise
     out: dict[str, Any] = {"method": "cv2.calibrateMultiview", "opencv_version": cv2.__version__}
     try:
+        # cast: OpenCV's stubs want lists for the sizes and for Rs, Ts it allocates when None
         rms, Ks, Ds, Rs, Ts = cv2.calibrateMultiview(
-            obj, img, sizes, mask, models, Ks, Ds, None, None,
+            obj, img, cast(Any, sizes), mask, models, Ks, Ds, cast(Any, None), cast(Any, None),
             flagsForIntrinsics=np.zeros(n_c, dtype=np.int32),
         )  # fmt: skip
     except cv2.error as exc:
@@ -84,7 +85,7 @@ def compare_calibrate_multiview(
     for R, t in zip(Rs, Ts, strict=True):
         R = np.asarray(R, dtype=np.float64)
         if R.size == 3:
-            R = _rot(R.ravel())[0]
+            R = _rot(np.asarray(R, np.float64).ravel())[0]
         T = np.eye(4)
         T[:3, :3] = R.reshape(3, 3)
         T[:3, 3] = np.asarray(t, dtype=np.float64).ravel()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -244,7 +244,8 @@ class RigCalibration:
                 str(k): np.asarray(v, dtype=np.float64) for k, v in d.get("T_ref_board", {}).items()
             },
             board=str(d.get("board", "")),
-            spanning_tree=tuple(tuple(int(x) for x in e) for e in d.get("spanning_tree", [])),
+            spanning_tree=cast("tuple[tuple[int, int], ...]",
+                               tuple(tuple(int(x) for x in e) for e in d.get("spanning_tree", []))),
             n_iterations=int(d.get("n_iterations", 1)),
             uncertainty_method=str(d.get("uncertainty_method", "")),
             baseline_std_iid_m={str(k): float(v) for k, v in d.get("baseline_std_iid_m", {}).items()},
