@@ -35,7 +35,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -224,7 +224,7 @@ def read_opcode_lists(path: str | os.PathLike[str]) -> dict[int, bytes]:
         import tifffile
 
         with tifffile.TiffFile(path) as tif:
-            if "DNGVersion" not in tif.pages[0].tags:
+            if "DNGVersion" not in cast("tifffile.TiffPage", tif.pages[0]).tags:  # page 0: a TiffPage
                 return {}
             page = _raw_page(tif, photometrics=(_CFA, _LINEAR_RAW))
             return {} if page is None else opcode_lists(merged_tags((page,)))
@@ -263,7 +263,7 @@ def read_dng_mosaic(path: str | os.PathLike[str], *, threads: int = 1, opcodes: 
         if head not in (b"II*\x00", b"MM\x00*"):
             return None
         with tifffile.TiffFile(p) as tif:
-            if "DNGVersion" not in tif.pages[0].tags:
+            if "DNGVersion" not in cast("tifffile.TiffPage", tif.pages[0]).tags:  # page 0: a TiffPage
                 return None
             page = _raw_page(tif)
             if page is None or page.samplesperpixel != 1 or page.dtype is None:

@@ -40,7 +40,7 @@ import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,7 +136,7 @@ def true_camera(image_size: tuple[int, int] = (320, 240)) -> CameraModel:
 def _response(name: str) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
     from camoptics.radiometry import synthetic
 
-    makers = {
+    makers: dict[str, Callable[[], synthetic.Response]] = {
         "filmic": synthetic.filmic_response,
         "gamma": synthetic.gamma_response,
         "srgb": synthetic.srgb_response,
@@ -162,7 +162,7 @@ def _lights(n: int, rng: np.random.Generator) -> NDArray[np.float64]:
     return np.stack([np.sin(zen) * np.cos(az), np.sin(zen) * np.sin(az), np.cos(zen)], axis=1)
 
 
-def _ideal_to_captured(ideal: NDArray[np.float64], camera: CameraModel) -> NDArray[np.float64]:
+def _ideal_to_captured(ideal: NDArray[np.float64], camera: CameraModel) -> NDArray[np.float32]:
     """Warp an image on the camera's undistorted grid (same K) to what the distorted lens records."""
     import cv2
 
@@ -172,7 +172,9 @@ def _ideal_to_captured(ideal: NDArray[np.float64], camera: CameraModel) -> NDArr
     src = camera.without_distortion().project(camera.unproject(np.stack([xs, ys], axis=-1)))
     src = np.nan_to_num(src, nan=-1.0).astype(np.float32)
     u, v = src[..., 0], src[..., 1]
-    return cv2.remap(ideal.astype(np.float32), u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+    return cast("NDArray[np.float32]", cv2.remap(ideal.astype(np.float32), u, v, cv2.INTER_LINEAR,
+                                                borderMode=cv2.BORDER_CONSTANT))
 
 
 def _photometric_scene(camera: CameraModel) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
@@ -381,6 +383,7 @@ def run_capture_set(
     bracket_files = sorted((src / "bracket").glob("*.png"))
     bracket = [read_image(p) for p in bracket_files]
     curve = calibrate_response(bracket, np.asarray(times, float))
+    assert curve.quality is not None  # calibrate_response always measures it
     curve.save(work / "response.json")
     inv_true = _true_inverse_response(cfg.response)
     codes = np.arange(5, 251)

@@ -44,7 +44,7 @@ __all__ = [
 def _positive(name: str, value: ArrayLike, unit: str) -> NDArray[np.float64]:
     a = np.asarray(value, dtype=np.float64)
     if np.any(~np.isfinite(a)) or np.any(a <= 0):
-        raise ValueError(f"{name} must be positive and finite in {unit}, got {value}")
+        raise ValueError(f"{name} must be positive and finite in {unit}, got {value!s}")
     return a
 
 
@@ -155,7 +155,7 @@ def radiance(flux_w: ArrayLike, area_m2: ArrayLike, solid_angle_sr: ArrayLike, t
     w = _positive("solid_angle_sr", solid_angle_sr, "steradians")
     c = np.cos(np.asarray(theta_rad, dtype=np.float64))
     if np.any(c <= 0):
-        raise ValueError(f"theta_rad must be below pi/2 (a foreshortened area > 0), got {theta_rad}")
+        raise ValueError(f"theta_rad must be below pi/2 (a foreshortened area > 0), got {theta_rad!s}")
     out = np.asarray(flux_w, dtype=np.float64) / (a * c * w)
     return float(out) if out.ndim == 0 else out
 

@@ -420,7 +420,8 @@ def lens_info(
     def background(i: dict[str, Input] | None) -> dict[str, float | None]:
         if i is None:
             return {"blur_diameter_m": None, "blur_px": None}
-        b = float(abs(blur_circle(i["focal_length"].value, i["f_number"].value, i["focus_distance"].value, math.inf)))
+        b = float(np.abs(blur_circle(i["focal_length"].value, i["f_number"].value, i["focus_distance"].value,
+                                     math.inf)))
         return {"blur_diameter_m": b, "blur_px": float(blur_px(b, i["pixel_pitch"].value))}
 
     def diffraction(i: dict[str, Input] | None) -> dict[str, float | None]:

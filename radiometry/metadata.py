@@ -296,9 +296,9 @@ def _read_raw(path: Path) -> PhotoMetadata:
         if value is not None and name not in values and name not in problems:
             values[name] = value
             sources[name] = "LibRaw: no tag in the file, LibRaw's own value (its camera table)"
-    for name, value in (("make", info.make), ("model", info.model)):
-        if name not in values and _text(value):
-            values[name] = _text(value)
+    for name, text in (("make", info.make), ("model", info.model)):
+        if name not in values and _text(text):
+            values[name] = _text(text)
             sources[name] = "LibRaw"
     if not values and not problems:
         raise _no_exif(path)

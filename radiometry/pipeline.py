@@ -687,7 +687,7 @@ def correct_files(
             continue
         r = by_path[p]
         if r.ok and plan.action == "redo":
-            r = BatchResult(item=p, value={**r.value, "redone": plan.reason})
+            r = BatchResult(item=p, value={**(r.value or {}), "redone": plan.reason})  # r.ok: a value
         results.append(r)
     return results
 
@@ -716,7 +716,7 @@ def write_sample(folder: str | os.PathLike[str]) -> dict[str, Any]:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     cam = CameraModel(
-        SAMPLE_SIZE, [[110.0, 0, 81.0], [0, 110.0, 58.5], [0, 0, 1]], [-0.18, 0.04, 0.0, 0.0, 0.0], "opencv5"
+        SAMPLE_SIZE, [[110.0, 0.0, 81.0], [0.0, 110.0, 58.5], [0.0, 0.0, 1.0]], [-0.18, 0.04, 0.0, 0.0, 0.0], "opencv5"
     )
     for i in range(3):
         flat = render_flat_field(SAMPLE_SIZE, SAMPLE_K, camera=cam, level=0.7, noise_sigma=0.004, dust=6, seed=10 + i)

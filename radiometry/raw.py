@@ -604,12 +604,13 @@ def _dng_source(
 
 
 def _kdc_source(
-    path: Path, white_level: float | str | None
+    path: Path, white_level: float | str | None, *, opcodes: bool = True
 ) -> tuple[RawInfo, NDArray[np.uint16], str, _Opcodes] | None:
     """RawInfo and mosaic of a Kodak DC50 KDC decoded by :mod:`camoptics.radiometry.kdc`, or ``None``.
 
     The RawInfo is the one LibRaw's path gives (tests/radiometry/test_kdc.py compares them):
-    LibRaw's model table has unit white-balance multipliers and ISO 84 for the DC50.
+    LibRaw's model table has unit white-balance multipliers and ISO 84 for the DC50. ``opcodes``
+    is the DNG reader's argument: a KDC has no opcode lists.
     """
     from camoptics.radiometry import kdc
 
@@ -963,12 +964,12 @@ def half_size(mosaic: Mosaic) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
     if mosaic.info.kind != "cfa":
         return demosaic(mosaic, "bilinear")  # planes as they are: nothing to bin
     quads = data[: 2 * h2, : 2 * w2].reshape(h2, 2, w2, 2).transpose(0, 2, 1, 3).reshape(h2, w2, 4)
-    chan = _rgb_index(mosaic.info)[np.ravel(mosaic.info.pattern_indices)]  # channel per quad slot
+    chan = _rgb_index(mosaic.info)[np.asarray(mosaic.info.pattern_indices).ravel()]  # channel per quad slot
     img = np.empty((h2, w2, 3), dtype=np.float32)
     for c in range(3):
         slots = np.flatnonzero(chan == c)
         img[..., c] = quads[..., slots].mean(axis=-1, dtype=np.float32)
-    s = sat[: 2 * h2, : 2 * w2].reshape(h2, 2, w2, 2).any(axis=(1, 3))
+    s = np.asarray(sat[: 2 * h2, : 2 * w2].reshape(h2, 2, w2, 2).any(axis=(1, 3)))
     return img, s
 
 
@@ -1017,7 +1018,7 @@ def demosaic(mosaic: Mosaic, method: str = "bilinear") -> tuple[NDArray[np.float
     if mosaic.info.kind != "cfa":
         img = mosaic.data
         img = np.repeat(img, 3, axis=-1) if img.shape[-1] == 1 else img[..., :3]
-        return img.astype(np.float32), mosaic.saturated.any(axis=-1)
+        return img.astype(np.float32), np.asarray(mosaic.saturated.any(axis=-1))
     q = np.clip(mosaic.data * 65535.0 + 0.5, 0, 65535).astype(np.uint16)
     assert mosaic.info.cfa_pattern is not None
     q = cv2.copyMakeBorder(q, 2, 2, 2, 2, cv2.BORDER_REFLECT_101)  # see _opencv_demosaic

@@ -744,7 +744,7 @@ def _pinhole_camera(size: tuple[int, int], centre: tuple[float, float], a: float
 
     f = _half_diagonal(size) / math.sqrt(a)
     K = [[f, 0.0, centre[0]], [0.0, f, centre[1]], [0.0, 0.0, 1.0]]
-    return CameraModel(size, np.array(K), np.zeros(5), "opencv5")
+    return CameraModel(size, K, [0.0, 0.0, 0.0, 0.0, 0.0], "opencv5")
 
 
 def _fit_tiles(
@@ -899,7 +899,7 @@ def fit_vignetting(
     """
     frames = ([np.asarray(flats)] if isinstance(flats, np.ndarray)
               else [np.asarray(f) for f in cast("Sequence[ArrayLike]", flats)])
-    flat: NDArray[np.floating[Any]] = average_frames(frames, darks)
+    flat = average_frames(frames, darks)
     if flat.ndim == 2:
         flat = flat[..., None]
     h, w, nch = flat.shape
@@ -913,7 +913,8 @@ def fit_vignetting(
         raise ValueError(f"camera image size {tuple(camera.image_size)} does not match the model size {size}")
     if use_cam_cos4:
         cam_s = camera if s == 1 else camera.scaled(s)
-        flat = flat / _cos4_map(cam_s)[..., None].astype(np.float32)
+        # np.divide: numpy 2.4's stubs type this float32 / float32 as complex128
+        flat = np.divide(flat, _cos4_map(cam_s)[..., None].astype(np.float32))
     b = block or _default_block(h, w)
     med, gx, gy = _block_median(flat, b)
     # tile centres in the model's pixel coordinates

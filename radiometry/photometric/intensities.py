@@ -83,7 +83,7 @@ def lamp_strengths_from_fit(
 
 
 def lamp_strengths_closed_form(
-    S: NDArray[np.float64], M: NDArray[np.float32], W: NDArray[np.floating[Any]], *,
+    S: NDArray[np.float64], M: NDArray[np.float32], W: NDArray[np.floating[Any]] | NDArray[np.bool_], *,
     chunk: int = 16384,
 ) -> NDArray[np.float64] | None:
     """Relative strengths (geometric mean 1) from the inlier readings ``W > 0`` in closed form
@@ -138,7 +138,7 @@ def estimate_intensities(
     for _ in range(iterations):
         done += 1
         Me = (M / e[:, None]).astype(np.float32)
-        W = fit.weights
+        W: NDArray[np.floating[Any]] | NDArray[np.bool_] | None = fit.weights
         if W is None:  # least squares: every lit reading
             W = ((S @ fit.b.T) > 0) & (Me > 0)
         step = lamp_strengths_closed_form(S, Me, W)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -187,7 +187,7 @@ def chrome_sphere_lights(
         circle = circle_from_mask(mask)
     xc, yc, r = (float(v) for v in circle)
     lights = []
-    for i, img in enumerate(images):
+    for i, img in enumerate(cast("Sequence[ArrayLike]", images)):  # an array iterates over its first axis
         try:
             hx, hy = highlight_position(img, threshold, circle=(xc, yc, r))
         except ValueError as exc:

@@ -274,7 +274,7 @@ def plot_reflectance_map(
     v: ArrayLike,
     *,
     coords: str = "pq",
-    levels: Sequence[float] | None = None,
+    levels: ArrayLike | None = None,
     spacing: float = 0.1,
     sources: Sequence[tuple[float, float]] = (),
     extra: Sequence[tuple[ArrayLike, Sequence[float], str]] = (),

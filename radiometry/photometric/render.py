@@ -385,7 +385,7 @@ def render(
     if isinstance(scene, Scene):
         normals = scene.normals
         m = scene.mask if mask is None else np.asarray(mask, bool) & scene.mask
-        z = scene.height if height is None else np.asarray(height, np.float64)
+        z: NDArray[np.float64] | None = scene.height if height is None else np.asarray(height, np.float64)
         name = scene.name
     else:
         normals = np.asarray(scene, np.float32)
@@ -405,7 +405,7 @@ def render(
         e = e[:, None]
     if e.shape[0] != k or e.ndim != 2:
         raise ValueError(
-            f"intensities: expected ({k},) or ({k}, C) for {k} lights, got {np.shape(intensities)}"
+            f"intensities: expected ({k},) or ({k}, C) for {k} lights, got {np.asarray(intensities).shape}"
         )
     a = np.asarray(albedo, np.float64)
     if a.ndim in (0, 2):

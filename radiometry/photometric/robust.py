@@ -157,7 +157,7 @@ def solve_robust(
         W = rank_trim_weights(Mc, 0.3, 0.3) * vc
         bc, badc = weighted_least_squares(S, Mc, W)
         keep = W > 0
-        for _ in range(iterations):
+        for _it in range(iterations):  # `_` is the **kwargs
             pred = (S @ bc.T).astype(np.float32)
             lit = vc & (pred > 0) & (Mc >= (1.0 - darken) * pred)
             new = band_weights(Mc, lit, band_low, band_high, min_band)
@@ -171,7 +171,7 @@ def solve_robust(
     # Stage 2: which trimmed readings follow Lambert's law, judged from all held-out readings.
     nb = int(np.ceil(90.0 / bin_deg))
     n_rel = int(np.ceil(2.0 / _REL_STEP)) + 1  # ratios 1 - darken ... beyond, clipped
-    hist = np.zeros(nb * nb * n_rel, np.int64)
+    hist: NDArray[np.int64] = np.zeros(nb * nb * n_rel, np.int64)
     stride = max(1, p // 20000)
     resid_sample = []
     codes = np.zeros((k, p), np.uint8)

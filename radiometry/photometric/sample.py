@@ -21,7 +21,7 @@ __all__ = ["SAMPLE", "sample_lights", "write_sample"]
 
 #: Parameters of the bundled sample: Zhang et al.'s vase, 128 px, 12 lights on two rings,
 #: Lambertian + Torrance-Sparrow highlights, cast shadows, 0.2 % Gaussian noise, seed 8.
-SAMPLE = {
+SAMPLE: dict[str, Any] = {
     "scene": "vase", "size": 128, "n_lights": 12, "elevations_deg": (35.0, 60.0),
     "reflectance": "lambertian+torrance-sparrow", "rho_s": 0.25, "sigma": 0.12,
     "albedo_rgb": (0.80, 0.62, 0.45), "noise": 0.002, "seed": 8,

@@ -32,7 +32,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -174,10 +174,11 @@ def _irls_weights(r: NDArray[np.float32], sigma: NDArray[np.float32], loss: str,
     if loss == "tukey":
         t = 1 - u * u
         return np.where(t > 0, t * t, np.float32(0))
+    # casts: numpy's stubs make 1 / float32 float64; NEP 50 keeps it float32
     if loss == "cauchy":
-        return 1 / (1 + u * u)
+        return cast("NDArray[np.float32]", 1 / (1 + u * u))
     if loss == "l1":  # IRLS for the L1 (sparse-error) regression of Ikehata et al. 2012
-        return 1 / np.maximum(np.abs(r), sigma)
+        return cast("NDArray[np.float32]", 1 / np.maximum(np.abs(r), sigma))
     raise ValueError(f'"{loss}" loss is invalid, it must be one of tukey, cauchy, l1')
 
 
@@ -203,7 +204,7 @@ def solve_irls(
     b, bad = weighted_least_squares(S, M, W)
     S32 = S.astype(np.float32)
     peak = np.maximum(M.max(axis=0), np.float32(1e-12))
-    for _ in range(iterations):
+    for _it in range(iterations):  # `_` is the **kwargs
         pred = S32 @ b.T.astype(np.float32)  # (K, P)
         r = M - pred
         lit = (pred > 0) & (M > 0)

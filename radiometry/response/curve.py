@@ -176,7 +176,7 @@ class ResponseQuality:
             v = d.get(key)
             if v is None:
                 return None
-            return (float(v),) if np.isscalar(v) else tuple(float(x) for x in v)
+            return (float(v),) if np.ndim(v) == 0 else tuple(float(x) for x in v)  # a number or a list
 
         return cls(
             decreasing_steps=tuple(int(v) for v in d["decreasing_steps"]),

@@ -45,7 +45,7 @@ References
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.linalg
@@ -112,10 +112,12 @@ def reduced_normal_equations(
             break
         flat_parts.append(cols[e] * L + cols[e + d])
         w_parts.append(vals[e] * vals[e + d] * inv_s[e])
+    # casts: numpy's stubs type bincount as intp, also with float weights (then it returns float64)
+    M: NDArray[np.float64]
     if flat_parts:
-        M = np.bincount(
+        M = cast("NDArray[np.float64]", np.bincount(
             np.concatenate(flat_parts), weights=np.concatenate(w_parts), minlength=L * L
-        ).reshape(L, L)
+        ).reshape(L, L))
     else:
         M = np.zeros((L, L))
     # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
@@ -125,9 +127,9 @@ def reduced_normal_equations(
     ab = a * log_t[None, :]
     abs_ = ab.sum(axis=1)
     # c = sum_ij a_ij ln t_j e_z - sum_i (sum_j a_ij ln t_j) a_i / s_i
-    c = np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
+    c = cast("NDArray[np.float64]", np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
         cols, weights=(a * (abs_ / s)[:, None])[nz], minlength=L
-    )
+    ))
     K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s))
     return H, c, float(vals.sum()), K
 

@@ -105,7 +105,7 @@ def _solve_coeffs(
     # the paper's linear solution, weighted by 1/f_a^2 of the identity curve (relative error)
     A = (aB - R[:, None] * bB) / np.maximum(pairs.Ma, 1e-3)[:, None]
     b = -(aN - R * bN) / np.maximum(pairs.Ma, 1e-3)
-    c = np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)[0] if start is None else start
+    c = np.asarray(np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)[0], np.float64) if start is None else start
     lr = logR[pairs.q]
 
     Triple = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
@@ -163,7 +163,7 @@ def _fit(
     for it in range(n_iter if refine else 1):
         coeffs = [
             _solve_coeffs(p, logR, N, start=None if it == 0 else c)
-            for p, c in zip(channels, coeffs or [None] * len(channels), strict=True)
+            for p, c in zip(channels, coeffs if coeffs else [None] * len(channels), strict=True)
         ]
         if not refine:
             break
@@ -308,7 +308,7 @@ def calibrate_mitsunaga1999(
                 "refined exposure ratios differ from the given ones by more than 0.25 stops; "
                 "the curve and ratios trade off (check with refine_ratios=False)"
             )
-        q = quality_report(
+        quality = quality_report(
             inv, zs, stack, weighting="hat (both codes of a pair) over the valid code range",
             sample_index=index, extra_warnings=warn, times_s=t_ref,
         )
@@ -317,7 +317,7 @@ def calibrate_mitsunaga1999(
         method="mitsunaga1999",
         inverse_response=inv,
         channels=stack.channels,
-        quality=q,
+        quality=quality,
         exposure_times_s=tuple(float(v) for v in t_ref),
         parameters={
             "order": order,

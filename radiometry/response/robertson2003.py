@@ -332,7 +332,7 @@ def calibrate_robertson2003(
             inv, zs, stack,
             weighting="Robertson et al. exp(-4 (z-c)^2/h^2) over the valid code range",
             sample_index=index, extra_warnings=warn, noise_codes=noise,
-            smoothness_lambda=None if not regularise else [float(v) for v in lams],
+            smoothness_lambda=None if not regularise else [float(v) for v in lams if v is not None],
         )
     return ResponseCurve(
         bit_depth=stack.bit_depth,

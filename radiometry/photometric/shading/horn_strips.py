@@ -116,7 +116,7 @@ def singular_point_initial_curve(
     h_img, w_img = image.shape
     xs, ys = pixel_grid(image.shape)
     if pixel is None:
-        r0, c0 = np.unravel_index(np.argmax(np.where(mask, image, -np.inf)), image.shape)
+        r0, c0 = (int(v) for v in np.unravel_index(np.argmax(np.where(mask, image, -np.inf)), image.shape))
     else:
         r0, c0 = int(pixel[0]), int(pixel[1])
     rr, cc = np.mgrid[-window : window + 1, -window : window + 1]
@@ -343,7 +343,7 @@ def horn_strips(
     active = np.ones(state.shape[1], bool)
     samples = [state.copy()]
     n_steps = int(max_steps or 2 * np.hypot(h_img, w_img) / step)
-    for _ in range(n_steps):  # steps along all strips at once
+    for _it in range(n_steps):  # steps along all strips at once (`_` is the **kwargs)
         if not active.any():
             break
         s = state[:, active]

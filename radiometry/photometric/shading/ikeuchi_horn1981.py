@@ -447,7 +447,7 @@ def ikeuchi_horn1981(
     if singular_points is None:
         singular_points = shading.reflectance in ("lambertian", "phi2")
     if levels is None:
-        extent = max(np.ptp(np.nonzero(mask)[0]), np.ptp(np.nonzero(mask)[1])) + 1
+        extent = max(int(np.ptp(np.nonzero(mask)[0])), int(np.ptp(np.nonzero(mask)[1]))) + 1
         levels = max(1, int(np.floor(np.log2(max(extent, 16) / 16.0))) + 1)
 
     fs, gs = normals_to_stereographic(shading.light)
