@@ -360,6 +360,7 @@ def _demo(workdir: Path, echo: Any) -> dict[str, Any]:
     echo(f"sample: {folder.name}, {ds.images.shape[0]} 16-bit images "
          f"{ds.shape[1]}x{ds.shape[0]} px (vase, highlights, cast shadows)")
     out: dict[str, Any] = {}
+    assert ds.normals_gt is not None  # the sample holds its true normals
     for method in ("ls", "robust"):
         res = photometric_stereo(ds.images, ds.lights, ds.mask, method=method,
                                  intensities=ds.intensities)

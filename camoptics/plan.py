@@ -140,7 +140,7 @@ def _reach(model: Any, board: Any, min_d: float | None, max_d: float | None, f_n
     if (f_number is None) != (focus is None):
         raise ValueError("expected --f-number and --focus together (the depth of field), got only "
                          + ("--f-number" if f_number is not None else "--focus"))
-    if f_number is not None:
+    if f_number is not None and focus is not None:  # both or neither (above)
         if focal_m is None:
             raise ValueError("the depth of field needs the focal length in metres: give --sensor with --focal "
                              "(or with --camera)")
@@ -372,9 +372,11 @@ def plan_cmd(board_spec: str, camera_path: Path | None, sensor: str | None, foca
         if (poses_file is None) == (recipe is None):
             raise ValueError("--simulate: expected one of --poses FILE or --recipe K@DIST[:TILT],..., got "
                              + ("both" if poses_file is not None else "neither"))
+        warn: list[str]
         if poses_file is not None:
             poses, warn = _read_poses(poses_file), []
         else:
+            assert recipe is not None  # one of the two (above)
             poses, warn = planning.recipe_poses(model, board, recipe, margin_px=margin_px)
         result = planning.simulate_capture(model, board, poses, noise_px=cap["noise"], noise_source=cap["noise_source"],
                                     views=cap["views"], fixed_now=cap["fixed_now"], reach=reach)

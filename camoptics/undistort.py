@@ -227,7 +227,7 @@ def _demo(workdir: Path, echo: Any) -> dict[str, Any]:
     # OpenCV's calibration of its left*.jpg samples (research note calibration.md, 4a).
     cam = CameraModel(
         (640, 480),
-        [[536.07, 0, 342.37], [0, 536.02, 235.54], [0, 0, 1]],
+        [[536.07, 0.0, 342.37], [0.0, 536.02, 235.54], [0.0, 0.0, 1.0]],
         [-0.2651, -0.0467, 0.0018, -0.0003, 0.2523],
     )
     und = Undistorter(cam, alpha=0.0)
