@@ -240,6 +240,16 @@ def test_raw_info_and_decode_equal_the_libraw_path(tmp_path, monkeypatch):
         assert np.array_equal(d.image, ref.image) and np.array_equal(d.saturated, ref.saturated)
 
 
+@needs_extension
+def test_opcodes_false_reads_a_kdc_as_before(tmp_path):
+    """``opcodes=False`` (DNG opcode lists off) reached the KDC reader too, which did not take
+    it (TypeError, found by mypy); a KDC has no opcode lists, so the decode is the same."""
+    path = _write_kdc(tmp_path / "dc50.kdc", _random_stream(5))
+    on, off = (R.decode_raw(path, demosaic_method="half", opcodes=o) for o in (True, False))
+    assert "camoptics RADC" in off.steps["decoder"]
+    assert np.array_equal(on.image, off.image) and np.array_equal(on.saturated, off.saturated)
+
+
 def test_real_dc50_srgb_reproduces_libraws_srgb():
     """Tag 37400 is the matrix LibRaw's own sRGB output applies (rawpy hides it: its
     color_matrix is all zero for the DC50): ours against rawpy's sRGB at slope-1 settings."""
