@@ -232,7 +232,7 @@ class SourceDetections:
         """Inverse of :meth:`to_dict`."""
         return cls(
             source=str(d["source"]),
-            image_size=tuple(d["image_size"]),  # type: ignore[arg-type]
+            image_size=tuple(d["image_size"]),
             frames_tried=int(d["frames_tried"]),
             timeouts=int(d.get("timeouts", 0)),
             detections=tuple(Detection.from_dict(x) for x in d["detections"]),

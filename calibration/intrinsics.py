@@ -201,7 +201,7 @@ class Calibration:
             param_names=tuple(d["param_names"]),
             covariance=np.asarray(d["covariance"], np.float64),
             outliers=tuple(Outlier(**o) for o in d["outliers"]),
-            skipped=tuple(tuple(s) for s in d["skipped"]),  # type: ignore[misc]
+            skipped=tuple(tuple(s) for s in d["skipped"]),
             views_total=int(d["views_total"]),
             warnings=tuple(d["warnings"]),
             prior=d.get("prior"),

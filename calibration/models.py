@@ -507,8 +507,8 @@ class CameraModel:
             ) from None
         lens = d.get("lens_model")
         if lens is None:
-            return cls.from_opencv(size, K, dist)  # type: ignore[arg-type]
-        return cls(size, K, dist, str(lens))  # type: ignore[arg-type]
+            return cls.from_opencv(size, K, dist)
+        return cls(size, K, dist, str(lens))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, CameraModel):

@@ -943,7 +943,7 @@ def fit_vignetting(
     k3 = cast("tuple[tuple[float, float, float], ...]", tuple(tuple(float(v) for v in r) for r in k))
     provisional = VignettingModel(
         size,
-        (VignettingEntry(k=k3, centre_px=(cx, cy), camera=cam_dict),),  # type: ignore[arg-type]
+        (VignettingEntry(k=k3, centre_px=(cx, cy), camera=cam_dict),),
         cos4=cam_dict is not None,
     )
     fall = provisional.falloff(out_size=(w, h), channels=nch).astype(np.float64)

@@ -73,7 +73,7 @@ def load_yaml_text(text: str) -> Any:
         pass
 
     def construct(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
-        m = loader.construct_mapping(node, deep=True)  # type: ignore[arg-type]
+        m = loader.construct_mapping(node, deep=True)
         return matrix(m)
 
     Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", construct)

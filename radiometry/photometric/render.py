@@ -84,7 +84,7 @@ class Scene:
     @property
     def shape(self) -> tuple[int, int]:
         """(H, W) of the scene."""
-        return self.mask.shape  # type: ignore[return-value]
+        return self.mask.shape
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a plain JSON-able dict."""

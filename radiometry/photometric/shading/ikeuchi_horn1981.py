@@ -174,7 +174,7 @@ class _Table:
         idx = np.stack(
             [(f.ravel() + self.extent) / self.step, (g.ravel() + self.extent) / self.step]
         )
-        return tuple(  # type: ignore[return-value]
+        return tuple(
             map_coordinates(t, idx, order=1, mode="nearest").reshape(f.shape) for t in self.tables
         )
 
