@@ -3,8 +3,10 @@
 Everything here works on *normalised* coordinates (the pinhole image plane at z = 1, before the
 camera matrix); :class:`camoptics.calibration.models.CameraModel` adds the camera matrix and the image.
 
-Forward maps follow OpenCV exactly (``cv::projectPoints`` and ``cv::fisheye::projectPoints``).
-The inverse maps use a vectorised Newton iteration with the analytic Jacobian, iterated to
+Forward maps follow OpenCV [1]_ exactly (``cv::projectPoints`` and ``cv::fisheye::projectPoints``).
+The radial-tangential terms are Brown's [3]_, the fisheye model Kannala and Brandt's [2]_ and
+the sensor tilt OpenCV's ``computeTiltProjectionMatrix`` [4]_. The inverse maps use a vectorised
+Newton iteration with the analytic Jacobian, iterated to
 convergence, rather than the fixed-count fixed-point iteration of ``cv::undistortPoints``, so that
 ``distort(undistort(q)) == q`` to machine precision wherever the map is invertible.
 
@@ -87,7 +89,7 @@ def coefficient_names(lens_model: str) -> tuple[str, ...]:
     >>> coefficient_names("opencv5")
     ('k1', 'k2', 'p1', 'p2', 'k3')
     """
-    n = _check_model(lens_model)
+    n = check_lens_model(lens_model)
     if _spl.is_splined(lens_model):
         return _spl.SplineConfig.parse(lens_model).coefficient_names()
     return _FISHEYE_NAMES if lens_model == "fisheye" else _PINHOLE_NAMES[:n]
@@ -105,7 +107,9 @@ def lens_model_for_count(n: int, *, fisheye: bool = False) -> str:
     raise ValueError(f"expected 4, 5, 8, 12 or 14 distortion coefficients, got {n}")
 
 
-def _check_model(lens_model: str) -> int:
+def check_lens_model(lens_model: str) -> int:
+    """The number of distortion coefficients of ``lens_model``; a ``ValueError`` naming the
+    valid models if it is none of them."""
     if _spl.is_splined(lens_model):
         return _spl.SplineConfig.parse(lens_model).n_coefficients
     try:
@@ -125,8 +129,10 @@ def _full_pinhole(dist: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
-def _check_dist(dist: ArrayLike, lens_model: str) -> NDArray[np.float64]:
-    n = _check_model(lens_model)
+def check_distortion(dist: ArrayLike, lens_model: str) -> NDArray[np.float64]:
+    """``dist`` as a float64 vector, checked to hold ``lens_model``'s number of finite
+    coefficients."""
+    n = check_lens_model(lens_model)
     d = np.asarray(dist, dtype=np.float64).ravel()
     if d.size != n:
         raise ValueError(
@@ -152,7 +158,7 @@ def tilt_matrix(tx: float, ty: float) -> NDArray[np.float64]:
     """OpenCV's 3x3 tilt projection matrix for sensor tilt angles ``tx``, ``ty`` (radians).
 
     ``[x_t, y_t, 1] ~ M @ [x'', y'', 1]`` maps distorted normalised coordinates onto the tilted
-    sensor ([4]_: ``matTilt = matProjZ * matRotY * matRotX``).
+    sensor ([4]: ``matTilt = matProjZ * matRotY * matRotX``).
     """
     ctx, stx, cty, sty = np.cos(tx), np.sin(tx), np.cos(ty), np.sin(ty)
     rot_x = np.array([[1.0, 0.0, 0.0], [0.0, ctx, stx], [0.0, -stx, ctx]])
@@ -179,7 +185,7 @@ def _apply_h(M: NDArray[np.floating[Any]], xy: NDArray[np.float64]) -> NDArray[n
 def _rt_map(
     x: NDArray[np.float64], y: NDArray[np.float64], d: NDArray[np.float64], jac: bool = False
 ) -> tuple[NDArray[np.float64], ...]:
-    """x'' and y'' of [1]_ (before the tilt), optionally with the 2x2 Jacobian entries.
+    """x'' and y'' of [1] (before the tilt), optionally with the 2x2 Jacobian entries.
 
     Terms whose coefficients are all zero (rational denominator, thin prism) are skipped: the
     result is the same and most models need neither.
@@ -267,7 +273,7 @@ def rays_to_distorted(rays: ArrayLike, dist: ArrayLike, lens_model: str) -> NDAr
     p = np.asarray(rays, dtype=np.float64)
     if p.ndim == 0 or p.shape[-1] != 3:
         raise ValueError(f"rays must have shape (..., 3), got {p.shape}")
-    d = _check_dist(dist, lens_model)
+    d = check_distortion(dist, lens_model)
     if _spl.is_splined(lens_model):
         return _spl.splined_project(p, d, _spl.SplineConfig.parse(lens_model))[0]
     X, Y, Z = p[..., 0], p[..., 1], p[..., 2]
@@ -300,7 +306,7 @@ def distort(xy: ArrayLike, dist: ArrayLike, lens_model: str) -> NDArray[np.float
         Distorted normalised coordinates, including the sensor tilt for ``opencv14``.
     """
     q = _last2(xy, "normalised points")
-    d = _check_dist(dist, lens_model)
+    d = check_distortion(dist, lens_model)
     if lens_model == "fisheye" or _spl.is_splined(lens_model):
         return rays_to_distorted(
             np.concatenate([q, np.ones((*q.shape[:-1], 1))], -1), d, lens_model
@@ -343,13 +349,13 @@ def distorted_to_rays(
 
     Notes
     -----
-    The pinhole inverse solves ``f(x, y) = q`` with the 2x2 analytic Jacobian of [1]_ (Brown
-    [3]_ plus OpenCV's rational and thin-prism terms), starting at ``q`` and halving steps that
+    The pinhole inverse solves ``f(x, y) = q`` with the 2x2 analytic Jacobian of [1] (Brown
+    [3] plus OpenCV's rational and thin-prism terms), starting at ``q`` and halving steps that
     increase the residual. The sensor tilt is undone first by its exact inverse homography. The
-    fisheye inverse solves the scalar ``theta_d(theta) = |q|`` of Kannala-Brandt [2]_ eq. (6).
+    fisheye inverse solves the scalar ``theta_d(theta) = |q|`` of Kannala-Brandt [2] eq. (6).
     """
     q = _last2(xy_distorted, "distorted normalised points")
-    d = _check_dist(dist, lens_model)
+    d = check_distortion(dist, lens_model)
     shape = q.shape[:-1]
     q = q.reshape(-1, 2)
     with np.errstate(all="ignore"):  # divergent points end as not converged, not as warnings
@@ -556,7 +562,7 @@ def valid_field_angles(
        (non-monotone rational distortion).
     .. [2] mrcal, "valid-intrinsics region" (``mrcal-show-valid-intrinsics-region``).
     """
-    d = _check_dist(dist, lens_model)
+    d = check_distortion(dist, lens_model)
     if _spl.is_splined(lens_model):
         return _splined_valid_angles(d, _spl.SplineConfig.parse(lens_model), n_directions, n_samples)
     fisheye = lens_model == "fisheye"

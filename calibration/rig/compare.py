@@ -1,5 +1,5 @@
 """The OpenCV 5 baseline: :func:`compare_calibrate_multiview` runs ``cv2.calibrateMultiview`` on
-the same observations as :func:`camoptics.calibration.rig.calibrate_rig` and compares the baselines
+the same observations as :func:`~camoptics.calibration.rig.solve.calibrate_rig` and compares the baselines
 (reference [3] of :mod:`camoptics.calibration.rig`).
 """
 
@@ -12,8 +12,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from camoptics.calibration.rig.model import RigCalibration
-from camoptics.calibration.rig.observations import CameraObservations, _natural
-from camoptics.calibration.rig.transforms import _rot
+from camoptics.calibration.rig.observations import CameraObservations, natural_key
+from camoptics.calibration.rig.transforms import rotation_matrices
 
 
 def compare_calibrate_multiview(
@@ -30,7 +30,7 @@ def compare_calibrate_multiview(
     ``CALIB_MODEL_FISHEYE``).
 
     Measured with opencv-contrib-python-headless 5.1.0: on pinhole rigs it agrees with
-    :func:`calibrate_rig` (OpenCV's stereo samples: 83.195 vs 83.156 mm; the rendered sample's
+    :func:`~.calibrate_rig` (OpenCV's stereo samples: 83.195 vs 83.156 mm; the rendered sample's
     cam0-cam1: 80.110 vs 80.11 mm, truth 80.106 mm). With a fisheye camera it does not work from
     Python: 4 fisheye coefficients fail the assertion ``'sizes[j]' is 4``, 5 coefficients either
     fail inside ``cv::Mat`` (``m.dims >= 2``) or return rotations ~95 degrees off on the
@@ -48,7 +48,7 @@ def compare_calibrate_multiview(
 
     P = np.asarray(object_points, dtype=np.float64)
     N = P.shape[0]
-    keys = sorted(set().union(*(set(c.views) for c in cameras)), key=_natural)
+    keys = sorted(set().union(*(set(c.views) for c in cameras)), key=natural_key)
     n_c, n_f = len(cameras), len(keys)
     mask = np.zeros((n_c, n_f), dtype=np.uint8)
     img = [[np.zeros((N, 2), np.float32) for _ in range(n_f)] for _ in range(n_c)]
@@ -85,7 +85,7 @@ def compare_calibrate_multiview(
     for R, t in zip(Rs, Ts, strict=True):
         R = np.asarray(R, dtype=np.float64)
         if R.size == 3:
-            R = _rot(np.asarray(R, np.float64).ravel())[0]
+            R = rotation_matrices(np.asarray(R, np.float64).ravel())[0]
         T = np.eye(4)
         T[:3, :3] = R.reshape(3, 3)
         T[:3, 3] = np.asarray(t, dtype=np.float64).ravel()

@@ -6,14 +6,15 @@ the surface is ``z = z(x, y)``, ``p = dz/dx``, ``q = dz/dy`` and the unit normal
 ``n = (-p, -q, 1) / sqrt(1 + p^2 + q^2)``, pointing towards the viewer ``v = (0, 0, 1)``.
 Light directions point from the surface towards the light.
 
-Woodham writes the normal as ``[p, q, -1]`` in a left-handed frame looking down -z; the formulas
-for ``(p, q)``, ``(f, g)`` (eqs. 5-7) and the reflectance maps (eqs. 11-13) are the same in both
-frames because they only use dot products of normals with light and view vectors, which carry the
-same sign convention. In our frame:
+Woodham [1]_ writes the normal as ``[p, q, -1]`` in a left-handed frame looking down -z; the
+formulas for ``(p, q)``, ``(f, g)`` (eqs. 5-7) and the reflectance maps (eqs. 11-13) are the same in
+both frames because they only use dot products of normals with light and view vectors, which carry
+the same sign convention. In our frame:
 
 - the gradient of a light ``s`` is ``(p_s, q_s) = (-s_x / s_z, -s_y / s_z)``: the surface whose
   normal points at the light has gradient ``(p_s, q_s)``;
-- stereographic coordinates are ``(f, g) = -2 (n_x, n_y) / (1 + n_z)``, so on the occluding
+- stereographic coordinates (Ikeuchi and Horn [2]_) are ``(f, g) = -2 (n_x, n_y) / (1 + n_z)``, so
+  on the occluding
   contour (``n_z = 0``) ``f^2 + g^2 = 4`` and ``(f, g) = -2 u`` where ``u`` is the outward normal
   of the silhouette in the image plane (viewer frame, y up).
 
@@ -30,6 +31,8 @@ References
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -65,6 +68,13 @@ def _vectors(v: ArrayLike, name: str) -> NDArray[np.float64]:
             f"{name}: expected an array of 3-vectors with shape (..., 3), got {a.shape}"
         )
     return a
+
+
+def _pair(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[Any, Any]:
+    """Python floats for scalar inputs (docs/conventions.md), the arrays otherwise."""
+    if a.ndim == 0 and b.ndim == 0:
+        return float(a), float(b)
+    return a, b
 
 
 def normalize(v: ArrayLike) -> NDArray[np.float64]:
@@ -132,7 +142,7 @@ def gradients_to_stereographic(
     """
     p, q = np.broadcast_arrays(np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64))
     d = 1.0 + np.sqrt(1.0 + p * p + q * q)
-    return 2.0 * p / d, 2.0 * q / d
+    return _pair(2.0 * p / d, 2.0 * q / d)
 
 
 def stereographic_to_gradients(
@@ -145,7 +155,7 @@ def stereographic_to_gradients(
     f, g = np.broadcast_arrays(np.asarray(f, dtype=np.float64), np.asarray(g, dtype=np.float64))
     d = 4.0 - f * f - g * g
     with np.errstate(divide="ignore", invalid="ignore"):
-        return 4.0 * f / d, 4.0 * g / d
+        return _pair(4.0 * f / d, 4.0 * g / d)
 
 
 def stereographic_to_normals(f: ArrayLike, g: ArrayLike) -> NDArray[np.float64]:
@@ -184,7 +194,7 @@ def gradients_to_spherical(
     from +x. In the viewer frame the normal's own azimuth is ``theta + pi`` (it is ~(-p, -q, 1)).
     """
     p, q = np.broadcast_arrays(np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64))
-    return np.arctan2(q, p), np.arctan(np.hypot(p, q))
+    return _pair(np.arctan2(q, p), np.arctan(np.hypot(p, q)))
 
 
 def spherical_to_gradients(
@@ -193,7 +203,7 @@ def spherical_to_gradients(
     """Gradient ``(cos(theta) tan(phi), sin(theta) tan(phi))`` (Woodham eq. 6), radians."""
     theta = np.asarray(theta, dtype=np.float64)
     t = np.tan(np.asarray(phi, dtype=np.float64))
-    return np.cos(theta) * t, np.sin(theta) * t
+    return _pair(np.cos(theta) * t, np.sin(theta) * t)
 
 
 def light_to_gradient(light: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
