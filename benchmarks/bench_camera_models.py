@@ -1,7 +1,26 @@
 """Camera models: exact unprojection vs cv2.undistortPoints, and reused remap tables vs
 cv2.undistort per image.
 
-``python -m benchmarks.bench_camera_models`` prints the table.
+``python -m benchmarks.bench_camera_models`` prints the table. The unprojection rows run ours and
+OpenCV interleaved (:func:`benchmarks.common.paired`, 15 pairs) and print the median ratio with
+its spread.
+
+Where the time of ``CameraModel.unproject`` goes (every pixel of 640x480, OpenCV's left camera,
+CPU time on this project's 2-core machine; ``cv2.undistortPoints`` takes 22 ms with its default
+5 iterations, 140 ms with 100 iterations and eps 1e-12):
+
+- the numpy iteration (the fallback without the C kernel): 156 ms in blocks of 128k points
+  (0.8 s at load 14 in one block: 7 Newton passes of ~40 temporaries of 307k doubles, the
+  2.5-MB ones fresh pages at every call; 9 of 17 ms of the rest went to pixels to normalised
+  coordinates and the valid-region test);
+- the C kernel point by point from the target: 26 ms (3-5 Newton steps a point, mean 3.2, each a
+  dependency chain the CPU cannot overlap across points);
+- the C kernel as it is (``calibration/_distc.c``): guesses bilinear from exact solutions on a
+  coarse grid (one node per 32 points, within 4e-5), two Newton steps for 8 points in lock step
+  (vectorised, AVX2 where the CPU has it), the camera matrix and the valid-region test in the
+  same pass: 10.6 ms on one thread, and blocks on both cores when the machine is idle.
+
+The round trip is unchanged (5.7e-13 px) and the flags are the plain iteration's.
 """
 
 from __future__ import annotations
@@ -10,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import print_rows, row, timed
+from benchmarks.common import paired, paired_row, print_rows, row, timed
 
 
 def _left_camera(scale: float = 1.0) -> Any:
@@ -29,13 +48,15 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     """Rows: unprojection of every pixel, and undistorting a batch of images."""
     import cv2
 
+    from camoptics.calibration.distortion import have_extension
+
     rows = []
     cam = _left_camera()
     xs, ys = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
     px = np.stack([xs, ys], -1).reshape(-1, 2)
 
-    t_ours, rays = timed(lambda: cam.unproject(px), repeat=3)
-    err_ours = np.nanmax(np.abs(cam.project(rays) - px))
+    def ours() -> Any:
+        return cam.unproject(px)
 
     def cv_default() -> Any:
         return cv2.undistortPoints(px.reshape(-1, 1, 2), cam.K, cam.dist).reshape(-1, 2)
@@ -46,20 +67,22 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
             px.reshape(-1, 1, 2), cam.K, cam.dist, None, None, criteria=crit
         ).reshape(-1, 2)
 
+    kernel = "C kernel" if have_extension() else "numpy fallback (no C kernel built)"
     for name, fn in (
         ("cv2.undistortPoints (default)", cv_default),
         ("cv2.undistortPoints (criteria 100 it, 1e-12)", cv_iter),
     ):
-        t_cv, xy = timed(fn, repeat=3)
+        p = paired(ours, fn, pairs=5 if quick else 15)
+        err_ours = np.nanmax(np.abs(cam.project(p.ours_result) - px))
+        xy = p.baseline_result
         back = cam.project(np.column_stack([xy, np.ones(len(xy))]))
         err_cv = np.abs(back - px).max()
         rows.append(
-            row(
+            paired_row(
                 "unproject",
-                "640x480 every pixel, opencv5",
-                t_ours,
+                f"640x480 every pixel, opencv5, {kernel}",
+                p,
                 name,
-                t_cv,
                 f"round trip {err_ours:.1e} px",
                 f"round trip {err_cv:.1e} px",
             )

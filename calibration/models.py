@@ -39,7 +39,7 @@ __all__ = [
     "require_valid_region",
 ]
 
-_CHUNK = 1 << 20  # points per block in unproject / masks (bounds memory on 24-Mpx images)
+_CHUNK = 1 << 20  # points per block in masks and ray angles (bounds memory on 24-Mpx images)
 
 
 class InvalidDistortionError(ValueError):
@@ -330,24 +330,20 @@ class CameraModel:
         ``p`` to ~1e-9 px inside the valid region, where ``cv2.undistortPoints``' fixed
         iteration count leaves errors of 1e-3 px or more near the image corners.
         """
-        q = self.pixels_to_distorted_normalised(pixels)
         if not self.is_fisheye and not self.is_splined and not np.any(self.dist):
             # distortion-free pinhole: the ray is (x, y, 1) normalised, no iteration needed
+            q = self.pixels_to_distorted_normalised(pixels)
             ray = np.concatenate([q, np.ones((*q.shape[:-1], 1))], axis=-1)
             return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
-        shape = q.shape[:-1]
-        flat = q.reshape(-1, 2)
-        out = np.empty((flat.shape[0], 3))
-        theta_max = float(np.max(self.valid_field_angles.theta_max))
-        for s in range(0, flat.shape[0], _CHUNK):
-            blk = flat[s : s + _CHUNK]
-            rays, _ok = _dist.distorted_to_rays(
-                blk, self.dist, self.lens_model, max_angle=theta_max
-            )
-            inside = self.valid_field_angles.contains(blk)
-            rays[~inside] = np.nan
-            out[s : s + _CHUNK] = rays
-        return out.reshape(*shape, 3)
+        rays, _ok = _dist.pixels_to_rays(
+            pixels,
+            self.K,
+            self.dist,
+            self.lens_model,
+            max_angle=float(np.max(self.valid_field_angles.theta_max)),
+            valid=self.valid_field_angles,
+        )
+        return rays
 
     def pixels_to_normalised(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Undistorted normalised coordinates ``(x/z, y/z)`` of pixels (``cv2.undistortPoints``

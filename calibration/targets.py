@@ -60,6 +60,17 @@ def _mm(metres: float) -> str:
     return f"{metres * 1e3:.6g}mm"
 
 
+#: The most points a board may have along a side: far beyond any printed target (OpenCV's own
+#: samples use 9 x 6; a 1000 x 1000 board of 1 mm squares is a metre wide), and a bound on the
+#: object points a spec can ask for (a 100000 x 100000 spec would be 10^10 of them).
+MAX_COUNT = 1000
+
+
+def _check_counts(what: str, a: int, b: int) -> None:
+    if a > MAX_COUNT or b > MAX_COUNT:
+        raise ValueError(f"expected at most {MAX_COUNT} {what} along a side, got {a}x{b}")
+
+
 def _round_lengths(obj: object, *names: str) -> None:
     """Round lengths to 1 pm so that specs and files written in other units compare equal."""
     for n in names:
@@ -159,6 +170,7 @@ class Chessboard(_BoardBase):
             raise ValueError(
                 f"chessboard needs at least 2x2 inner corners, got {self.columns}x{self.rows}"
             )
+        _check_counts("chessboard inner corners", self.columns, self.rows)
         if not (self.square_m > 0 and math.isfinite(self.square_m)):
             raise ValueError(
                 f"square size must be a positive length in metres, got {self.square_m}"
@@ -262,6 +274,7 @@ class Charuco(_BoardBase):
             raise ValueError(
                 f"ChArUco board needs at least 2x2 squares, got {self.squares_x}x{self.squares_y}"
             )
+        _check_counts("ChArUco squares", self.squares_x, self.squares_y)
         if not (0 < self.marker_m < self.square_m):
             raise ValueError(
                 f"marker size must be positive and smaller than the square, got marker "
@@ -377,6 +390,7 @@ class CircleGrid(_BoardBase):
             raise ValueError(
                 f"circle grid needs at least 2x2 circles, got {self.columns}x{self.rows}"
             )
+        _check_counts("circles", self.columns, self.rows)
         if not self.spacing_m > 0:
             raise ValueError(f"circle spacing must be a positive length, got {self.spacing_m}")
         if self.diameter_m == 0.0:
@@ -590,6 +604,13 @@ def board_from_dict(d: dict[str, Any]) -> Board:
 
 
 def _read_board_file(p: Path) -> Board:
+    from camoptics.core.errors import reading
+
+    with reading(p, "a board description (.yaml, .json or .toml)"):
+        return _board_file(p)
+
+
+def _board_file(p: Path) -> Board:
     suffix = p.suffix.lower()
     text = p.read_text(encoding="utf-8")
     try:
@@ -619,10 +640,12 @@ def _read_board_file(p: Path) -> Board:
                     "legacy": d.get("legacy_pattern", False),
                 }
         else:
-            import yaml
+            from camoptics.core.io import load_yaml
 
-            d = yaml.safe_load(text)
+            d = load_yaml(text, source=str(p))  # aliases bounded: an alias bomb is refused
     except (ValueError, TypeError) as exc:  # json/toml/yaml decode errors are ValueError subclasses
+        if isinstance(exc, ValueError) and str(p) in str(exc):
+            raise
         raise ValueError(
             f"{p}: expected a board description, got {type(exc).__name__}: {exc}"
         ) from None
@@ -631,10 +654,13 @@ def _read_board_file(p: Path) -> Board:
     if not isinstance(d, dict):
         raise ValueError(f"{p}: expected a mapping of board keys, got {type(d).__name__}")
     d = d.get("board", d)
-    try:
-        return board_from_dict(d)
-    except KeyError as exc:
-        raise ValueError(f"{p}: board file misses the key {exc}") from None
+    from camoptics.core.errors import reading
+
+    with reading(p, "a board description (type, counts and sizes)"):
+        try:
+            return board_from_dict(d)
+        except KeyError as exc:
+            raise ValueError(f"{p}: board file misses the key {exc}") from None
 
 
 # -- printable boards -------------------------------------------------------------------------
@@ -661,7 +687,19 @@ def render_board_image(
             f"expected at least 4 pixels per square at {dpi:g} dpi, got {px_unit:.2f}; raise --dpi"
         )
     margin_units = margin_m / unit
-    if abs(px_unit - round(px_unit)) < 1e-6:
+    from camoptics.core.limits import check_pixels
+
+    w_m, h_m = board.size_m
+    exact = abs(px_unit - round(px_unit)) < 1e-6
+    # the image's size before it is drawn: a --dpi of 1e6 would otherwise ask for terabytes (the
+    # finer drawing reduced to it below has at most (4 + 4 / px_unit)^2 times its pixels)
+    check_pixels(
+        math.ceil((w_m / unit + 2 + 2 * margin_units) * px_unit),
+        math.ceil((h_m / unit + 2 + 2 * margin_units) * px_unit),
+        f"board {board.spec} at {dpi:g} dpi",
+        hint="lower --dpi, or raise the limit with --max-pixels",
+    )
+    if exact:
         return board.texture(round(px_unit), margin_units).image
     fine = math.ceil(px_unit) * 4
     tex = board.texture(fine, margin_units).image

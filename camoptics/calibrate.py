@@ -14,7 +14,7 @@ from typing import Any
 
 import click
 
-from camoptics.cli import JSON_OPTION, DemoStep, emit, guard_outputs, print_table
+from camoptics.cli import COUNT, JSON_OPTION, POSITIVE, DemoStep, batch_exit, emit, guard_outputs, print_table
 
 _MODELS = ["opencv4", "opencv5", "opencv8", "opencv12", "opencv14", "fisheye", "splined"]
 _IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp"}
@@ -133,6 +133,13 @@ def _human(s: dict[str, Any]) -> None:
         )
     for u in s["unreadable"]:
         rows.append(("unreadable", f"{os.path.basename(u['input'])}: {u['error']}"))
+    if s["duplicate_inputs"]:
+        d = s["duplicate_inputs"]
+        rows.append(("duplicates dropped", "; ".join(
+            f"{os.path.basename(x['input'])} = {os.path.basename(x['same_as'])}" for x in d[:4])
+            + (f"; and {len(d) - 4} more" if len(d) > 4 else "")))
+    for t in s["timeouts"]:
+        rows.append(("timed out", f"{os.path.basename(t['input'])}: {t['frames']} frame(s) not searched to the end"))
     unc = s.get("projection_uncertainty_px")
     status = s.get("valid_region", {}).get("status", {})
 
@@ -213,7 +220,7 @@ def _human(s: dict[str, Any]) -> None:
 )
 @JSON_OPTION
 @click.option(
-    "--workers", type=int, default=None, help="Processes for detection (default: all CPUs)."
+    "--workers", type=COUNT, default=None, help="Processes for detection (default: all CPUs)."
 )
 @click.option(
     "--dask",
@@ -232,7 +239,7 @@ def _human(s: dict[str, Any]) -> None:
 )
 @click.option(
     "--max-frames",
-    type=int,
+    type=COUNT,
     default=60,
     show_default=True,
     help="Frames sampled evenly from each video.",
@@ -322,6 +329,29 @@ def calibrate_cmd(
         solver_options=solver,
     )
     emit(summary, as_json=as_json, human=lambda: _human(summary))
+    _warn(summary)
+    batch_exit(len(sources), len(summary["unreadable"]))
+
+
+def _warn(s: dict[str, Any]) -> None:
+    """Duplicates, time-outs and unreadable inputs on stderr too (the table or JSON is on stdout)."""
+    if s["duplicate_inputs"]:
+        from camoptics.core.inputs import Duplicate
+
+        names = ", ".join(str(Duplicate(d["input"], d["same_as"])) for d in s["duplicate_inputs"][:6])
+        click.echo(f"camoptics: warning: {len(s['duplicate_inputs'])} duplicate input(s) dropped "
+                   f"(same content as an earlier input): {names}", err=True)
+    if s["timeouts"]:
+        click.echo("camoptics: warning: the board search ran out of time in " + ", ".join(
+            f"{os.path.basename(t['input'])} ({t['frames']} frame(s))" for t in s["timeouts"]), err=True)
+    if s["unreadable"]:
+        click.echo(f"camoptics: error: {len(s['unreadable'])} input(s) could not be read: " + "; ".join(
+            f"{os.path.basename(u['input'])}: {u['error']}" for u in s["unreadable"][:6]), err=True)
+
+
+#: Most knots per axis of the splined model (mrcal's splined models use tens: 30x18 and 60x35 in
+#: its documentation; two knot values per knot, so 200x200 is 80,000 unknowns already).
+MAX_SPLINE_KNOTS = 200
 
 
 def _knots(text: str) -> tuple[int, int]:
@@ -331,8 +361,8 @@ def _knots(text: str) -> tuple[int, int]:
         nx, ny = (int(p) for p in parts)
     except ValueError:
         raise ValueError(f"expected --spline-knots NXxNY (e.g. 12x9), got {text!r}") from None
-    if nx < 4 or ny < 4:
-        raise ValueError(f"expected at least 4x4 spline knots, got {nx}x{ny}")
+    if not (4 <= nx <= MAX_SPLINE_KNOTS and 4 <= ny <= MAX_SPLINE_KNOTS):
+        raise ValueError(f"expected --spline-knots from 4x4 to {MAX_SPLINE_KNOTS}x{MAX_SPLINE_KNOTS}, got {nx}x{ny}")
     return nx, ny
 
 
@@ -344,7 +374,7 @@ def _knots(text: str) -> tuple[int, int]:
     required=True,
     help="Output .png or .pdf.",
 )
-@click.option("--dpi", type=float, default=300.0, show_default=True, help="Pixels per inch.")
+@click.option("--dpi", type=POSITIVE, default=300.0, show_default=True, help="Pixels per inch.")
 @click.option("--margin", default="15mm", show_default=True, help="White margin (a length).")
 @JSON_OPTION
 def board_cmd(spec: str, out: Path, dpi: float, margin: str, as_json: bool) -> None:
@@ -356,10 +386,11 @@ def board_cmd(spec: str, out: Path, dpi: float, margin: str, as_json: bool) -> N
     from camoptics.calibration.targets import CircleGrid, parse_board, save_board_figure
     from camoptics.optics.units import parse_length
 
-    if dpi <= 0:
-        raise ValueError(f"expected a positive --dpi, got {dpi}")
+    margin_m = parse_length(margin)
+    if not 0 <= margin_m < float("inf"):
+        raise ValueError(f"--margin: expected a length >= 0, got {margin!r}")
     board = parse_board(spec)
-    path = save_board_figure(out, board, dpi=dpi, margin_m=parse_length(margin))
+    path = save_board_figure(out, board, dpi=dpi, margin_m=margin_m)
     unit = board.spacing_m if isinstance(board, CircleGrid) else board.square_m
     w, h = board.size_m
     summary = {

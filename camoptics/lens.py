@@ -18,7 +18,19 @@ if TYPE_CHECKING:  # numpy is imported by the commands, not at start-up
     import numpy as np
     from numpy.typing import NDArray
 
-from camoptics.cli import ANGLE, JSON_OPTION, LENGTH, TIME, DemoStep, emit, print_table
+from camoptics.cli import (
+    ANGLE,
+    DISTANCE,
+    JSON_OPTION,
+    LENGTH,
+    POSITIVE_LENGTH,
+    TIME,
+    DemoStep,
+    batch_exit,
+    emit,
+    print_table,
+    report_duplicate_inputs,
+)
 
 GROUP_HELP = {
     "lens": "Lens calculators: depth of field, hyperfocal distance, blur, thin lens, angle of view, "
@@ -50,7 +62,8 @@ _from = click.option(
     help="Take the defaults from a photo's EXIF (JPEG/TIFF or raw file): focal length, f-number, focus "
     "distance, exposure, ISO, camera body. Options given explicitly override it.",
 )
-_wavelength = click.option("--wavelength", type=LENGTH, default="550nm", show_default=True, help="Wavelength.")
+_wavelength = click.option("--wavelength", type=POSITIVE_LENGTH, default="550nm", show_default=True,
+                           help="Wavelength.")
 
 
 class _Defaults:
@@ -243,7 +256,7 @@ def hyperfocal(focal: float | None, f_number: float | None, coc: float | None, s
 @click.command("blur")
 @_focal
 @_fnum
-@click.option("--focus", type=LENGTH, default=None, help="Focus distance, e.g. 3m (or 'inf').")
+@click.option("--focus", type=DISTANCE, default=None, help="Focus distance, e.g. 3m (or 'inf').")
 @click.option("--object", "object_", type=LENGTH, required=True, help="Object distance, e.g. 2m.")
 @click.option("--pixel-pitch", type=LENGTH, default=None, help="Pixel pitch, e.g. 4um, for the blur in pixels.")
 @_from
@@ -406,9 +419,10 @@ def airy(f_number: float | None, wavelength: float, pixel_pitch: float | None, p
     summary: dict[str, Any] = {"f_number": f_number, "wavelength_m": wavelength, "airy_diameter_m": d}
     rows = [("Airy disk diameter", _m(d))]
     if pixel_pitch is not None:
+        limit = diffraction_limited_f_number(pixel_pitch, wavelength)  # checks the pitch is > 0
         summary["pixel_pitch_m"] = pixel_pitch
         summary["airy_px"] = d / pixel_pitch
-        summary["diffraction_limited_f_number"] = diffraction_limited_f_number(pixel_pitch, wavelength)
+        summary["diffraction_limited_f_number"] = limit
         rows += [("Airy disk", f"{d / pixel_pitch:.3g} px"),
                  ("Airy disk = 1 px at", f"f/{summary['diffraction_limited_f_number']:.3g}")]
     d0.finish(summary, rows, warnings)
@@ -418,7 +432,7 @@ def airy(f_number: float | None, wavelength: float, pixel_pitch: float | None, p
 @click.command("sharpest")
 @_focal
 @click.option("--near", type=LENGTH, required=True, help="Nearest distance to hold sharp.")
-@click.option("--far", type=LENGTH, required=True, help="Farthest distance to hold sharp ('inf' allowed).")
+@click.option("--far", type=DISTANCE, required=True, help="Farthest distance to hold sharp ('inf' allowed).")
 @_wavelength
 @click.option("--coc", type=LENGTH, default=None, help="Also give the f-number that keeps defocus within this CoC.")
 @_from
@@ -461,6 +475,8 @@ def vanishing(focal: float | None, direction: str, photo: Path | None, as_json: 
     d0 = _Defaults(photo)
     focal = d0.take("focal_m", focal, "--focal", "focal_length_m")
     lv = parse_vector(direction, 3)
+    if not all(math.isfinite(v) for v in lv):
+        raise ValueError(f"--direction: expected finite numbers lx,ly,lz, got {direction!r}")
     x, y = (float(v) for v in vanishing_point(lv, focal))
     summary = {"focal_m": focal, "direction": list(lv), "x_m": x, "y_m": y}
     rows = [("x", _m(x)), ("y", _m(y))]
@@ -685,9 +701,11 @@ _BATCH_COLUMNS = ["photo", "camera", "focal", "N", "time", "ISO", "focus", "AOV 
 @_camera
 @click.option("--sensor", default=None, help="Sensor format instead of the camera's (full-frame, 23.6x15.7mm, ...).")
 @_lens
-@click.option("--coc", type=LENGTH, default=None, help="Circle of confusion (default: sensor diagonal / 1500).")
-@click.option("--focus", type=LENGTH, default=None, help="Focus distance instead of EXIF SubjectDistance, e.g. 3m.")
-@click.option("--pixel-pitch", type=LENGTH, default=None,
+@click.option("--coc", type=POSITIVE_LENGTH, default=None,
+              help="Circle of confusion (default: sensor diagonal / 1500).")
+@click.option("--focus", type=POSITIVE_LENGTH, default=None,
+              help="Focus distance instead of EXIF SubjectDistance, e.g. 3m.")
+@click.option("--pixel-pitch", type=POSITIVE_LENGTH, default=None,
               help="Pixel pitch instead of sensor width / image width, e.g. 6.4um.")
 @_wavelength
 @_json
@@ -713,6 +731,7 @@ def info(photos: tuple[Path, ...], camera: str | None, sensor: str | None, lens_
         from camoptics.radiometry.lensdb import resolve_camera
 
         body = resolve_camera(camera)  # once, and refused before any photo is read
+    report_duplicate_inputs(photos, "photo")
     kw: dict[str, Any] = {"camera": body, "sensor": sensor, "lens": lens_name, "coc": coc, "focus_distance": focus,
           "pixel_pitch": pixel_pitch, "wavelength": wavelength}
     if len(photos) == 1:
@@ -724,8 +743,10 @@ def info(photos: tuple[Path, ...], camera: str | None, sensor: str | None, lens_
     for p in photos:
         try:
             done.append(lens_info(p, **kw))
-        except (ValueError, OSError) as exc:
-            failed.append({"path": str(p), "error": str(exc).splitlines()[0]})
+        except Exception as exc:  # named below; a bug is labelled as one
+            from camoptics.core.errors import describe
+
+            failed.append({"path": str(p), "error": describe(exc)})
 
     def human() -> None:
         from rich.console import Console
@@ -745,17 +766,18 @@ def info(photos: tuple[Path, ...], camera: str | None, sensor: str | None, lens_
         # wide enough for every column: a narrow terminal wraps the lines instead of cutting cells
         need = sum(max([len(col)] + [min(len(r[k]), 20 if k == 1 else 999) for r in rows]) + 2
                    for k, col in enumerate(_BATCH_COLUMNS))
-        console = Console(stderr=True, width=max(Console(stderr=True).width, need))
+        console = Console(width=max(Console().width, need))  # the result: stdout
         console.print(table)
+        notes = Console(stderr=True)
         for i in done:
             for line in (*i.metadata.problems.values(), *i.warnings):
-                console.print(escape(f"{Path(i.metadata.path).name}: {line}"), highlight=False, soft_wrap=True)
+                notes.print(escape(f"{Path(i.metadata.path).name}: {line}"), highlight=False, soft_wrap=True)
 
     emit({"photos": [i.to_dict() for i in done], "failed": failed}, as_json=as_json, human=human)
     if failed:
         names = "; ".join(f"{f['error']}" for f in failed)
         click.echo(f"camoptics: error: {len(failed)} of {len(photos)} photos could not be read: {names}", err=True)
-        raise SystemExit(2)
+    batch_exit(len(photos), len(failed))
 
 
 SUBCOMMANDS = {

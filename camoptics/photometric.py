@@ -8,13 +8,14 @@ the commands so ``camoptics --help`` stays fast.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
 
 import click
 
-from camoptics.cli import JSON_OPTION, DemoStep, emit, guard_outputs, print_table
+from camoptics.cli import JSON_OPTION, POSITIVE, DemoStep, emit, guard_outputs, print_table
 
 __all__ = ["DEMO_STEPS", "GROUP_HELP", "SUBCOMMANDS", "integrate", "stereo"]
 
@@ -49,6 +50,10 @@ def _chrome_lights(paths: tuple[Path, ...], circle: str | None, threshold: float
         raise ValueError(f"expected chrome-sphere images, got none in {paths[0]}")
     images = [read_image(p) for p in files]
     circ = tuple(parse_vector(circle, 3)) if circle else None
+    if circ is not None and not (all(math.isfinite(v) for v in circ) and circ[2] > 0):
+        raise ValueError(f"--chrome-circle: expected finite X,Y,R pixels with R > 0, got {circle!r}")
+    if all(float(np.max(im)) <= 0 for im in images):
+        raise ValueError(f"{files[0]}: expected chrome-sphere images with a highlight, got black images")
     mask = None
     if circ is None:
         if mask_file is None:
@@ -102,7 +107,7 @@ def _lookup_table(folder: Path, intensities: Any) -> Any:
 @click.option("--chrome-circle", default=None, metavar="X,Y,R",
               help="The chrome sphere's circle in pixels (column, row, radius); else fitted "
                    "to its mask.")
-@click.option("--chrome-threshold", type=float, default=None,
+@click.option("--chrome-threshold", type=POSITIVE, default=None,
               help="Highlight threshold in image units (default 0.98 x the brightest sphere "
                    "pixel).")
 @click.option("--intensities", "intensities_file",
@@ -161,7 +166,7 @@ def stereo(inputs: tuple[Path, ...], lights_file: Path | None, chrome: tuple[Pat
 
     import numpy as np
 
-    from camoptics.core.io import atomic_write, write_image, write_json, write_npy
+    from camoptics.core.io import atomic_write, read_table, write_image, write_json, write_npy
     from camoptics.radiometry.photometric.io import read_image_stack, read_mask, read_normal_map
     from camoptics.radiometry.photometric.io import read_photometric_folder as read_folder
     from camoptics.radiometry.photometric.lights import read_lights, write_lights
@@ -175,29 +180,51 @@ def stereo(inputs: tuple[Path, ...], lights_file: Path | None, chrome: tuple[Pat
             ds.images, ds.lights, ds.intensities, ds.mask, ds.normals_gt)
         source = f"{ds.folder} ({ds.layout} layout)"
     else:
+        from camoptics.core.inputs import find_duplicates
+
+        dups = find_duplicates(list(inputs))
+        if dups:  # the same image under two lights contradicts itself
+            raise ValueError(f"{dups[0].path} has the same content as {dups[0].same_as}; expected one image per light")
         images = read_image_stack(list(inputs))
         source = f"{len(inputs)} images"
+        black = [p for p, im in zip(inputs, images, strict=True) if not im.any()]
+        if black:  # a light that did not fire: its zeros would pull every normal away from it
+            raise ValueError(f"{black[0]}: expected an image lit by its light, got a black image")
     if lights_file is not None and chrome:
         raise ValueError("expected one of --lights or --chrome-sphere, got both")
+    if (chrome_circle is not None or chrome_threshold is not None) and not chrome:
+        raise ValueError("--chrome-circle and --chrome-threshold apply to --chrome-sphere, which was not given")
     if lights_file is not None:
         lights = read_lights(lights_file)
     elif chrome:
         lights = _chrome_lights(chrome, chrome_circle, chrome_threshold)
     if intensities_file is not None:
-        intensities = np.loadtxt(intensities_file, ndmin=1)
-        if images.ndim == 3 and intensities.ndim == 2:
+        intensities = read_table(intensities_file, what="light intensities (K or K x 3)")
+        if intensities.shape[1] == 1:
+            intensities = intensities[:, 0]
+        elif images.ndim == 3:
             intensities = intensities.mean(axis=1)
+        if np.any(intensities <= 0):
+            raise ValueError(f"{intensities_file}: expected positive light intensities, got {intensities.min():g}")
+        if len(intensities) != images.shape[0]:
+            raise ValueError(f"{intensities_file}: expected {images.shape[0]} light intensities (one per image), "
+                             f"got {len(intensities)}")
     if mask_file is not None:
         mask = read_mask(mask_file, images.shape[1:3])
+        if not mask.any():
+            raise ValueError(f"{mask_file}: expected a mask with object pixels (non-zero), got none")
     if truth is not None:
         gt = read_normal_map(truth)
     if lights is None and method != "hayakawa":
         raise ValueError("expected light directions (--lights, --chrome-sphere or a DiLiGenT "
                          "folder), got none")
     if lights is not None and len(lights) != images.shape[0]:
-        raise ValueError(f"expected {images.shape[0]} light directions (one per image), "
+        where = f"{lights_file}: " if lights_file is not None else ""
+        raise ValueError(f"{where}expected {images.shape[0]} light directions (one per image), "
                          f"got {len(lights)}")
     table = None
+    if cal_sphere is not None and method != "lookup":
+        raise ValueError(f"--calibration-sphere goes with --method lookup, got --method {method}")
     if method == "lookup":
         if cal_sphere is None:
             raise ValueError("--method lookup needs --calibration-sphere FOLDER, got none")
@@ -240,9 +267,9 @@ def stereo(inputs: tuple[Path, ...], lights_file: Path | None, chrome: tuple[Pat
     if depth:
         from camoptics.radiometry.photometric.integrate import integrate_normals
 
-        K = np.loadtxt(intrinsics) if intrinsics is not None else None
+        K = _intrinsics(intrinsics, normals.shape)
         z = integrate_normals(normals, res.solved, method=integrate_method, K=K)
-        write_npy(out_dir / "depth.npy", z.astype(np.float32))
+        write_npy(out_dir / "depth.npy", _finite_depth(z, res.solved, intrinsics))
         summary["depth"] = "perspective camera depth, median 1" if K is not None else \
             "orthographic height towards the viewer, pixels, zero mean"
     summary["out"] = str(out_dir)
@@ -264,6 +291,38 @@ def stereo(inputs: tuple[Path, ...], lights_file: Path | None, chrome: tuple[Pat
         print_table(rows, title="photometric stereo")
 
     emit(summary, as_json=as_json, human=human)
+
+
+def _intrinsics(path: Path | None, shape: tuple[int, ...] | None = None) -> Any:
+    """A 3x3 K.txt (pixels) with fx, fy > 0 and the principal point inside an image of ``shape``
+    (H, W), or ``None``."""
+    if path is None:
+        return None
+    import numpy as np
+
+    from camoptics.core.io import read_table
+
+    K = read_table(path, what="a 3x3 camera matrix K (pixels)")
+    if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0) or not np.allclose(K[2], [0, 0, 1]):
+        raise ValueError(f"{path}: expected a 3x3 camera matrix K with fx, fy > 0 and last row 0 0 1, got {K.tolist()}")
+    if shape is not None and not (0 <= K[0, 2] <= shape[1] - 1 and 0 <= K[1, 2] <= shape[0] - 1):
+        raise ValueError(f"{path}: expected the principal point inside the {shape[1]}x{shape[0]} px normal map, "
+                         f"got ({K[0, 2]:g}, {K[1, 2]:g})")
+    return K
+
+
+def _finite_depth(z: Any, solved: Any, intrinsics: Path | None) -> Any:
+    """The depth as float32, refused when it is not finite there (a K that is not the normals')."""
+    import numpy as np
+
+    with np.errstate(over="ignore"):
+        z32 = z.astype(np.float32)
+    if not np.all(np.isfinite(z32[solved])):
+        span = float(np.nanmax(np.abs(z[solved]))) if np.isfinite(z[solved]).any() else float("inf")
+        why = "" if intrinsics is None else (
+            f" --intrinsics {intrinsics} (its focal length and principal point must be the camera's of these normals)")
+        raise ValueError(f"the integrated depth is not finite (|z| up to {span:.3g}); expected normals that fit{why}")
+    return z32
 
 
 @click.command("integrate")
@@ -291,7 +350,7 @@ def integrate(normals_file: Path, mask_file: Path | None, method: str, intrinsic
     """Integrate a normal map (viewer frame) into a height or depth map."""
     import numpy as np
 
-    from camoptics.core.io import write_npy
+    from camoptics.core.io import read_npy, write_npy
     from camoptics.optics.units import parse_length
     from camoptics.radiometry.photometric.integrate import integrate_normals
     from camoptics.radiometry.photometric.io import read_mask, read_normal_map
@@ -299,16 +358,20 @@ def integrate(normals_file: Path, mask_file: Path | None, method: str, intrinsic
     t0 = time.perf_counter()
     n = read_normal_map(normals_file)
     mask = read_mask(mask_file, n.shape[:2]) if mask_file is not None else None
+    if mask is not None and not (mask & (np.linalg.norm(n, axis=2) > 0)).any():
+        raise ValueError(f"{mask_file}: expected a mask holding some of the normals of {normals_file.name}, got none")
     try:
         step = float(spacing)
         unit = "px"
     except ValueError:
         step = parse_length(spacing)
         unit = "m"
-    K = np.loadtxt(intrinsics) if intrinsics is not None else None
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"--spacing: expected a positive pixel size (0.1mm, or 1 in pixel units), got {spacing!r}")
+    K = _intrinsics(intrinsics, n.shape)
     z = integrate_normals(n, mask, method=method, K=K, spacing=step)
-    write_npy(out_file, z.astype(np.float32))
     inside = np.isfinite(z)
+    write_npy(out_file, _finite_depth(z, inside, intrinsics))
     summary: dict[str, Any] = {
         "method": method, "projection": "perspective" if K is not None else "orthographic",
         "pixels": int(inside.sum()), "out": str(out_file),
@@ -318,8 +381,15 @@ def integrate(normals_file: Path, mask_file: Path | None, method: str, intrinsic
     else:
         summary["depth_range_relative"] = float(np.nanmax(z) / np.nanmin(z))
     if truth is not None:
-        data = np.load(truth)
-        gt = np.asarray(data["depth_gt"] if hasattr(data, "files") else data, np.float64)
+        data = read_npy(truth, what="a depth map (.npy, or .npz with depth_gt)")
+        if isinstance(data, dict) and "depth_gt" not in data:
+            raise ValueError(f"{truth}: expected an array depth_gt in the archive, got {sorted(data)}")
+        gt = np.asarray(data["depth_gt"] if isinstance(data, dict) else data, np.float64)
+        if gt.shape != z.shape:
+            raise ValueError(f"{truth}: expected a depth map of shape {z.shape}, got {gt.shape}")
+        if np.isinf(gt).any() or not (inside & np.isfinite(gt)).any():
+            raise ValueError(f"{truth}: expected finite depths (NaN outside the object) where the normals are, "
+                             "got none or infinite values")
         ok = inside & np.isfinite(gt)
         if K is None:
             e = (z - gt)[ok]

@@ -11,7 +11,20 @@ from typing import Any
 
 import click
 
-from camoptics.cli import DASK_OPTION, JSON_OPTION, WORKERS_OPTION, DemoStep, emit, guard_outputs, print_table
+from camoptics.cli import (
+    DASK_OPTION,
+    JSON_OPTION,
+    POSITIVE,
+    UNIT_INTERVAL,
+    WORKERS_OPTION,
+    DemoStep,
+    Number,
+    batch_exit,
+    emit,
+    guard_outputs,
+    print_table,
+    report_duplicate_inputs,
+)
 
 _DEMOSAIC = ["half", "bilinear", "ea", "vng", "ppg", "ahd", "dcb", "dht", "aahd", "linear"]
 _COLOUR = ["camera", "xyz", "xyz-d50", "srgb-linear"]
@@ -76,6 +89,17 @@ def info(file: Path, as_json: bool) -> None:
     emit(d, as_json=as_json, human=human)
 
 
+def _positive_length(text: str, option: str) -> float:
+    import math
+
+    from camoptics.optics.units import parse_length
+
+    v = parse_length(text)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{option}: expected a positive length, got {text!r}")
+    return v
+
+
 def _short_natural(model: Any) -> str:
     """The natural-falloff term in a few words (the long form is in the JSON)."""
     cam = model.entries[-1].camera
@@ -129,7 +153,7 @@ def _decode_many(paths: tuple[Path, ...], demosaic: str, dark: Any, opcodes: boo
     "--demosaic", type=click.Choice(_DEMOSAIC), default="half", show_default=True, help="How raw flats are decoded."
 )
 @click.option("--focal", help="Focal length of the flats (e.g. 24mm); default from EXIF.")
-@click.option("--f-number", "f_number", type=float, help="f-number of the flats; default from EXIF.")
+@click.option("--f-number", "f_number", type=POSITIVE, help="f-number of the flats; default from EXIF.")
 @click.option("--distance", help="Focus distance (e.g. 3m); default infinity.")
 @click.option(
     "--merge",
@@ -144,7 +168,7 @@ def _decode_many(paths: tuple[Path, ...], demosaic: str, dark: Any, opcodes: boo
 )
 @click.option(
     "--max-residual",
-    type=float,
+    type=Number(),
     default=1.0,
     show_default=True,
     help="Refuse a fit whose corrected flats stay off by more than this, percent RMS beyond noise; "
@@ -189,11 +213,17 @@ def vignetting(
         max_residual = None
     import numpy as np
 
-    from camoptics.optics.units import parse_length, parse_vector
+    from camoptics.core.inputs import drop_duplicates
+    from camoptics.optics.units import parse_vector
     from camoptics.radiometry.pipeline import RAW_SUFFIXES
     from camoptics.radiometry.raw import load_dark, read_raw_info
     from camoptics.radiometry.vignetting import VignettingModel, average_frames, fit_vignetting, plot_profile
 
+    kept, dups = drop_duplicates(list(flats))
+    if dups:  # a copy would be averaged in as a second flat and its noise counted twice
+        click.echo(f"camoptics: warning: {len(dups)} duplicate flat(s) dropped: " + ", ".join(map(str, dups[:4])),
+                   err=True)
+        flats = tuple(Path(p) for p in kept)
     cam = None
     if camera is not None:
         from camoptics.calibration.formats import load_camera
@@ -203,15 +233,21 @@ def vignetting(
     dark_raw = load_dark(list(darks)) if (darks and is_raw) else None
     frames = _decode_many(flats, demosaic, dark_raw, not no_opcodes)
     dark_frames = None if (not darks or is_raw) else _decode_many(darks, demosaic, None)
+    for p, f in zip(flats, frames, strict=True):  # a flat is a lit, finite frame
+        if not np.all(np.isfinite(f)) or not float(np.median(f)) > 0:
+            raise ValueError(f"{p}: expected a flat field of finite, positive values, got "
+                             + ("NaN or infinite pixels" if not np.all(np.isfinite(f)) else "a dark frame"))
     exif = read_raw_info(flats[0]).exif if is_raw else None
-    focal_m = parse_length(focal) if focal else (exif.focal_length_m if exif else None)
+    focal_m = _positive_length(focal, "--focal") if focal else (exif.focal_length_m if exif else None)
     fnum = f_number if f_number is not None else (exif.f_number if exif else None)
-    dist_m = parse_length(distance) if distance else None
+    dist_m = _positive_length(distance, "--distance") if distance else None
+    h, w = frames[0].shape[:2]
     if centre in ("principal", "image", "fit"):
         c: Any = centre
     else:
         c = parse_vector(centre, 2)
-    h, w = frames[0].shape[:2]
+        if not (-0.5 <= c[0] <= w - 0.5 and -0.5 <= c[1] <= h - 0.5):
+            raise ValueError(f"--centre: expected a point inside the {w}x{h} px flat, got {centre!r}")
     size = None
     if cam is not None and tuple(cam.image_size) != (w, h):
         size = cam.image_size  # a half-size decode of the calibrated full frame (a tuple already)
@@ -233,6 +269,9 @@ def vignetting(
     res = model.meta["residual"]
     if merge_into is not None:
         model = VignettingModel.load(merge_into).merged(model)
+    bad = [e for e in model.entries if not np.all(np.isfinite(np.asarray(e.k, dtype=float)))]
+    if bad:  # never write k = null
+        raise ValueError(f"the vignetting fit of {flats[0]} gave non-finite coefficients; expected a smooth, lit flat")
     model.save(out)
     e = model.entries[-1]
     fall = model.falloff(focal_m, fnum, dist_m, out_size=(w, h))
@@ -301,7 +340,7 @@ def vignetting(
 )
 @click.option(
     "--alpha",
-    type=float,
+    type=UNIT_INTERVAL,
     default=0.0,
     show_default=True,
     help="Undistortion crop: 0 valid pixels only, 1 keep every source pixel.",
@@ -368,7 +407,7 @@ def vignetting(
     "its distortion, TCA and (without --vignetting/--flat) vignetting at each file's EXIF focal length.",
 )
 @click.option("--lensfun-focal", default=None, help="Focal length for --lensfun-lens instead of EXIF (e.g. 18mm).")
-@click.option("--lensfun-f-number", type=float, default=None, help="f-number for --lensfun-lens instead of EXIF.")
+@click.option("--lensfun-f-number", type=POSITIVE, default=None, help="f-number for --lensfun-lens instead of EXIF.")
 @click.option(
     "--dtype",
     "output_dtype",
@@ -425,8 +464,9 @@ def correct(
     a bad file is named at the end while the rest finish. --out must not hold any input.
     """
     from camoptics.core.batch import failures_summary
-    from camoptics.optics.units import parse_length
     from camoptics.radiometry.pipeline import CorrectionSettings, correct_files
+
+    duplicates = report_duplicate_inputs(inputs)
 
     settings = CorrectionSettings(
         out_dir=str(out_dir),
@@ -443,7 +483,7 @@ def correct(
         opcodes=not no_opcodes,
         lensfun_camera=lensfun_camera,
         lensfun_lens=lensfun_lens,
-        lensfun_focal_m=None if lensfun_focal is None else parse_length(lensfun_focal),
+        lensfun_focal_m=None if lensfun_focal is None else _positive_length(lensfun_focal, "--lensfun-focal"),
         lensfun_f_number=lensfun_f_number,
     )
     results = correct_files(
@@ -462,6 +502,7 @@ def correct(
         "failed": len(results) - len(done),
         "failures": [{"input": r.item, "error": r.error} for r in results if not r.ok],
         "outputs": [r.value["output"] for r in done if r.value],
+        "duplicate_inputs": duplicates,
         "settings": settings.to_dict(),
     }
 
@@ -475,12 +516,11 @@ def correct(
             ("output folder", str(out_dir)),
         ]
         print_table(rows, title="correct")
-        if failed:
-            click.echo(f"camoptics: {failed}", err=True)
 
     emit(summary, as_json=as_json, human=human)
-    if failed and not done:
-        raise SystemExit(2)
+    if failed:
+        click.echo(f"camoptics: error: {failed}", err=True)
+    batch_exit(len(results), len(results) - len(done))
 
 
 # ------------------------------------------------------------------------------------------------

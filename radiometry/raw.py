@@ -36,19 +36,41 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from camoptics.core.errors import reading
+from camoptics.core.limits import check_pixels
 from camoptics.radiometry.dng import camera_from_srgb, merged_tags, read_dng_mosaic
 from camoptics.radiometry.kdc import read_kdc_mosaic
 
 # LibRaw's OpenMP thread pool does not survive fork(): a process that ran a LibRaw demosaic
-# (AHD, VNG, ...) and then forks batch workers deadlocks in them (measured here; rawpy warns about
-# it). With one OpenMP thread there is no pool, and batches parallelise over processes anyway.
-# Set before rawpy (and its libgomp) is first imported; a user's own setting wins.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+# (AHD, VNG, ...) on several OpenMP threads and then forks batch workers deadlocks in them
+# (measured here; rawpy warns about it). Every LibRaw call of this module therefore runs with one
+# OpenMP thread (_libraw_threads, threadpoolctl's limit, restored afterwards): no pool is ever
+# made, batches parallelise over processes, and nothing changes for the rest of the process (this
+# was OMP_NUM_THREADS=1 set at import, which also reached every other OpenMP library).
+_OPENMP: Any = None
+
+
+@contextlib.contextmanager
+def _libraw_threads() -> Iterator[None]:
+    """One OpenMP thread for LibRaw (rawpy's libgomp) inside the block, this thread only."""
+    global _OPENMP
+    import warnings
+
+    import rawpy  # noqa: F401  (loads the libgomp that the limit must see)
+
+    if _OPENMP is None:
+        from threadpoolctl import ThreadpoolController
+
+        _OPENMP = ThreadpoolController()
+    with _OPENMP.limit(limits=1, user_api="openmp"), warnings.catch_warnings():
+        # rawpy warns about OpenMP in every forked batch worker; with one thread there is no pool
+        warnings.filterwarnings("ignore", message="rawpy is being used in a process created by multiprocessing")
+        yield
 
 __all__ = [
     "DEMOSAIC_METHODS",
@@ -65,6 +87,7 @@ __all__ = [
     "demosaic",
     "half_size",
     "load_dark",
+    "raw_image_size",
     "read_mosaic",
     "read_raw_info",
     "read_raw_tags",
@@ -268,21 +291,22 @@ class DecodedRaw:
 
 
 def _open(path: str | os.PathLike[str]) -> Any:
-    import warnings
-
-    if os.environ.get("OMP_NUM_THREADS") == "1":
-        # rawpy warns about OpenMP after fork in every batch worker; with one OpenMP thread (set
-        # at the top of this module) there is no thread pool to deadlock on.
-        warnings.filterwarnings("ignore", message="rawpy is being used in a process created by multiprocessing")
+    """``rawpy.imread`` with the size check; call it inside :func:`_libraw_threads`."""
     import rawpy
 
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"raw file not found: {p}")
     try:
-        return rawpy.imread(str(p))
+        raw = rawpy.imread(str(p))
     except Exception as exc:  # rawpy raises LibRawFileUnsupportedError, LibRawIOError, ...
         raise ValueError(f"{p}: expected a raw file LibRaw can read, got {type(exc).__name__}: {exc}") from None
+    try:  # the size LibRaw read from the header; the pixels are unpacked later, on first use
+        check_pixels(raw.sizes.raw_width, raw.sizes.raw_height, f"{p}: raw image")
+    except BaseException:
+        raw.close()
+        raise
+    return raw
 
 
 def _tiff_tags(path: Path) -> dict[str, Any]:
@@ -658,14 +682,26 @@ def _source(
         reader = {".dng": _dng_source, ".kdc": _kdc_source}.get(p.suffix.lower())
         fast = None
         if reader is not None:
-            fast = reader(p, white_level) if opcodes else reader(p, white_level, opcodes=False)
+            with reading(p, "a raw file"):
+                fast = reader(p, white_level) if opcodes else reader(p, white_level, opcodes=False)
         if fast is not None:
             info, vis, decoder, ops = fast
             yield info, vis, None, decoder, ops
             return
-    with _open(p) as raw:
-        import rawpy
+    with _libraw_threads():
+        with reading(p, "a raw file"):
+            raw = _open(p)
+        with raw:
+            yield from _libraw_source(raw, p, white_level, opcodes)
 
+
+def _libraw_source(
+    raw: Any, p: Path, white_level: float | str | None, opcodes: bool
+) -> Iterator[tuple[RawInfo, NDArray[Any], Any, str, _Opcodes]]:
+    """The LibRaw branch of :func:`_source` (inside :func:`_libraw_threads`)."""
+    import rawpy
+
+    with reading(p, "a raw file"):
         try:  # rawpy unpacks on the first metadata question: a truncated file fails here
             info = _info(raw, p, white_level)
             vis = raw.raw_image_visible
@@ -681,7 +717,7 @@ def _source(
             ops = _Opcodes(read_opcode_lists(p), (), opcodes)
             if opcodes and 1 in ops.lists:
                 ops = _Opcodes(ops.lists, _list1_into_libraw(p, raw, vis, ops), opcodes)
-        yield info, vis, raw, "rawpy/LibRaw unpack", ops
+    yield info, vis, raw, "rawpy/LibRaw unpack", ops
 
 
 def _list1_into_libraw(p: Path, raw: Any, vis: NDArray[Any], ops: _Opcodes) -> tuple[dict[str, Any], ...]:
@@ -714,6 +750,31 @@ def read_raw_info(path: str | os.PathLike[str], *, white_level: float | str | No
     """
     with _source(path, white_level) as (info, _vis, _raw, _decoder, _ops):
         return info
+
+
+def raw_image_size(path: str | os.PathLike[str]) -> tuple[int, int] | None:
+    """``(width, height)`` of a raw file's mosaic from its header (nothing decoded), or ``None``.
+
+    For planning memory (:func:`camoptics.radiometry.pipeline.correct_files`); a file that cannot
+    be read gives ``None`` here and its error when it is decoded.
+    """
+    p = Path(path)
+    try:
+        if p.suffix.lower() == ".dng":
+            import tifffile
+
+            with tifffile.TiffFile(p) as tif:
+                pages = cast("list[tifffile.TiffPage]", tif.pages)  # TiffPage objects unless useframes is set
+                sizes = [(pg.imagewidth, pg.imagelength) for pg in pages]
+                for pg in tif.pages:
+                    sizes += [(sp.imagewidth, sp.imagelength) for sp in (getattr(pg, "pages", None) or [])]
+            return max(sizes, key=lambda wh: wh[0] * wh[1]) if sizes else None
+        import rawpy
+
+        with _libraw_threads(), rawpy.imread(str(p)) as raw:
+            return int(raw.sizes.raw_width), int(raw.sizes.raw_height)
+    except Exception:  # unreadable: decoding it reports why
+        return None
 
 
 def read_raw_tags(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -1433,7 +1494,7 @@ def linearity(path: str | os.PathLike[str], image: NDArray[np.floating[Any]], de
     dict
         ``slope``, ``offset``, ``max_abs_residual`` (dimensionless), ``samples``.
     """
-    with _open(path) as raw:
+    with _libraw_threads(), _open(path) as raw:
         info = _info(raw, Path(path))
         vis = np.array(raw.raw_image_visible, dtype=np.float64)
         if info.kind == "cfa":
