@@ -153,6 +153,9 @@ def _human(s: dict[str, Any]) -> None:
         rows.append(("uncertainty (1σ, inf)", ", ".join(
             f"{k.replace('_', '-')} {why(k) if unc[k] is None else f'{unc[k]:.3g}'}"
             for k in ("center", "top_left", "top_right", "bottom_left", "bottom_right")) + " px"))
+    inc = s.get("uncertainty_includes") or {}
+    if unc and inc.get("shift_px"):
+        rows.append(("uncertainty includes", inc["method"]))
     if "valid_region" in s:
         from camoptics.calibration.imagecircle import describe_valid_region
 
@@ -204,10 +207,12 @@ def _human(s: dict[str, Any]) -> None:
     help="Control points of --model splined (mrcal's splined stereographic model).",
 )
 @click.option(
-    "--regularize",
-    is_flag=True,
-    help="Solve with a Gaussian prior on the distortion terms (mrcal-style regularisation) and "
-    "report the posterior uncertainty.",
+    "--regularize/--no-regularize",
+    default=True,
+    show_default=True,
+    help="Solve with a Gaussian prior on the distortion terms (each coefficient ~ N(0, 0.1^2); "
+    "mrcal-style regularisation; pinhole models: the fisheye model is solved without it); "
+    "--no-regularize: plain least squares (OpenCV's, mrcal's --skip-regularization).",
 )
 @click.option(
     "--board-warp", is_flag=True, help="Also estimate the board's flex (reported in mm)."
