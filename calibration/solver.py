@@ -294,7 +294,7 @@ def distortion_prior(
                 raise ValueError(f"expected {P - 4} spline control values for spline_center, got {c0.size}")
             Ls = np.array(rows[n_core:])
             b[n_core:] = (Ls[:, 4:] @ c0).tolist()
-        spec = {
+        spec: dict[str, Any] = {
             "center_fraction": center_fraction,
             "spline_sigma": spline_sigma,
             "spline_curvature_sigma": spline_curvature_sigma,

@@ -895,6 +895,7 @@ def covariance_with_model_error(
     from camoptics.calibration.solver import (
         SPLINE_UNCERTAINTY_FACTOR,
         UNCERTAINTY_PRIOR_SIGMA,
+        Prior,
         distortion_prior,
         refine,
         warp_basis,
@@ -920,7 +921,9 @@ def covariance_with_model_error(
     _, rv, tv, objs, imgs, masks = calibration_primitives(calibration, observations)
     fix_aspect = "fy" not in calibration.param_names
     free = [n for n in full.param_names if not (fix_aspect and n == "fy")]
+    prior: Prior | None
     if splined:
+        assert spec is not None  # splined: the model has a prior spec
         # the spline's smoothness prior loosened SPLINE_UNCERTAINTY_FACTOR times, same centre
         prior = distortion_prior(
             full, spline_sigma=float(spec["spline_sigma"]) * SPLINE_UNCERTAINTY_FACTOR,
@@ -931,7 +934,7 @@ def covariance_with_model_error(
     else:
         prior = distortion_prior(full, coefficient_sigma=s_u) if spec is not None else None
     warp_m = getattr(calibration, "board_warp_m", None)
-    ext = getattr(calibration, "board_extent_m", None)
+    ext: Any = getattr(calibration, "board_extent_m", None)
     o_in = [o[m] for o, m in zip(objs, masks, strict=True)]
     q_in = [q[m] for q, m in zip(imgs, masks, strict=True)]
     resid = np.concatenate([np.asarray(r)[np.asarray(m, bool)].ravel()

@@ -278,9 +278,9 @@ class RigCalibration:
             sd = self.baseline_std_m.get(k, math.nan)
             lines.append(f"  baseline {k}: {1e3 * v:.3f} +/- {1e3 * sd:.3f} mm")
         if self.board_warp_m is not None:
-            sd = self.board_warp_std_m or (math.nan, math.nan)
-            lines.append(f"  board warp (centre): x {1e3 * self.board_warp_m[0]:.3f} +/- {1e3 * sd[0]:.3f} mm, "
-                         f"y {1e3 * self.board_warp_m[1]:.3f} +/- {1e3 * sd[1]:.3f} mm")
+            wsd = self.board_warp_std_m or (math.nan, math.nan)
+            lines.append(f"  board warp (centre): x {1e3 * self.board_warp_m[0]:.3f} +/- {1e3 * wsd[0]:.3f} mm, "
+                         f"y {1e3 * self.board_warp_m[1]:.3f} +/- {1e3 * wsd[1]:.3f} mm")
         return "\n".join(lines)
 
 
