@@ -35,7 +35,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -231,7 +231,7 @@ class SourceDetections:
         """Inverse of :meth:`to_dict`."""
         return cls(
             source=str(d["source"]),
-            image_size=tuple(d["image_size"]),  # type: ignore[arg-type]
+            image_size=tuple(d["image_size"]),
             frames_tried=int(d["frames_tried"]),
             timeouts=int(d.get("timeouts", 0)),
             detections=tuple(Detection.from_dict(x) for x in d["detections"]),
@@ -278,20 +278,24 @@ def read_grey(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
         img = read_png_u8(p)
         if img is not None:
             if img.ndim == 3:  # grey + alpha: the grey; colour: BT.601 luma, as cv2.cvtColor
-                img = img[..., 0] if img.shape[2] == 2 else cv2.cvtColor(img[..., :3].copy(), cv2.COLOR_RGB2GRAY)
+                # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+                img = img[..., 0] if img.shape[2] == 2 else cast("NDArray[np.uint8]",
+                                                                 cv2.cvtColor(img[..., :3].copy(), cv2.COLOR_RGB2GRAY))
             return np.ascontiguousarray(img)
     if p.suffix.lower() in {".jpg", ".jpeg"} and p.is_file():
         check_image_file(p)  # a raw file named .jpg, a size over the pixel limit: refused undecoded
         buf = np.fromfile(p, dtype=np.uint8)
         if buf.size:
+            grey: NDArray[Any] | None
             try:  # imagecodecs' libjpeg-turbo: 15 % faster than cv2.imdecode here, same pixels
                 import imagecodecs
 
-                grey = np.asarray(imagecodecs.jpeg8_decode(buf, outcolorspace="GRAY"))
+                # cast: imagecodecs' stubs say bytes; it decodes any buffer, as here a uint8 array
+                grey = np.asarray(imagecodecs.jpeg8_decode(cast(bytes, buf), outcolorspace="GRAY"))
                 if grey.ndim == 3 and grey.shape[2] == 1:
                     grey = grey[..., 0]
             except Exception:  # CMYK, 12-bit or unusual JPEGs: OpenCV's decoder
-                grey = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+                grey = cast("NDArray[Any] | None", cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE))  # stubs: MatLike
             if grey is not None and grey.ndim == 2 and grey.dtype == np.uint8:
                 return np.ascontiguousarray(grey)
     return _to_grey_u8(read_image(path))  # other formats, and the errors for unreadable files
@@ -371,9 +375,9 @@ def _reduced(grey: NDArray[np.uint8], max_side: int) -> tuple[NDArray[np.uint8],
     s = min(1.0, max_side / max(h, w))
     if s >= 1.0:
         return grey, 1.0
-    small = cv2.resize(
+    small = cast("NDArray[np.uint8]", cv2.resize(  # cast: OpenCV's stubs type arrays as MatLike
         grey, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA
-    )
+    ))
     # the exact scale of the resized grid, per axis averaged (they differ by < 1 px)
     return small, 0.5 * (small.shape[1] / w + small.shape[0] / h)
 
@@ -394,7 +398,8 @@ def _coarse(grey: NDArray[np.uint8], max_side: int) -> tuple[NDArray[np.uint8], 
     f = math.ceil(max(h, w) / max_side)
     if f < 2 or min(h, w) // f < 16:
         return None
-    small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA)
+    # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+    small = cast("NDArray[np.uint8]", cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA))
     return small, 1.0 / f
 
 
@@ -914,6 +919,7 @@ def _detect_one_source(item: tuple[str, str, dict[str, Any], str | None, bool]) 
                 size = _bounded_size(path, st.timeout_s)
         if d is not None:
             found.append(d)
+    assert size is not None  # every branch above measured it
     result = SourceDetections(
         source=str(path),
         image_size=size,

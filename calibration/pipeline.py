@@ -145,7 +145,7 @@ def calibrate_camera(
         raise ValueError(f"no input could be read: {os.path.basename(first[0])}: {first[1]}")
     if not rep.detections:
         raise ValueError(diagnose_no_board([s.source for s in rep.sources], board, settings))
-    solver = {"regularization": regularization, "board_warp": board_warp, "spline_knots": spline_knots}
+    solver: dict[str, Any] = {"regularization": regularization, "board_warp": board_warp, "spline_knots": spline_knots}
     try:
         cal = calibrate(rep.detections, board, model=model, outlier_rejection=outlier_rejection, **solver)
     except ValueError as exc:

@@ -140,7 +140,7 @@ import contextlib
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -294,7 +294,7 @@ def distortion_prior(
                 raise ValueError(f"expected {P - 4} spline control values for spline_center, got {c0.size}")
             Ls = np.array(rows[n_core:])
             b[n_core:] = (Ls[:, 4:] @ c0).tolist()
-        spec = {
+        spec: dict[str, Any] = {
             "center_fraction": center_fraction,
             "spline_sigma": spline_sigma,
             "spline_curvature_sigma": spline_curvature_sigma,
@@ -624,4 +624,5 @@ def single_threaded_blas() -> Iterator[None]:
 def _rodrigues(rvec: NDArray[np.float64]) -> NDArray[np.float64]:
     import cv2
 
-    return cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))[0]
+    # cast: OpenCV's stubs type arrays as MatLike, without the dtype
+    return cast("NDArray[np.float64]", cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))[0])

@@ -250,7 +250,7 @@ def vignetting(
             raise ValueError(f"--centre: expected a point inside the {w}x{h} px flat, got {centre!r}")
     size = None
     if cam is not None and tuple(cam.image_size) != (w, h):
-        size = tuple(cam.image_size)  # a half-size decode of the calibrated full frame
+        size = cam.image_size  # a half-size decode of the calibrated full frame (a tuple already)
     elif is_raw and demosaic == "half":
         ri = read_raw_info(flats[0])
         size = ri.size

@@ -267,8 +267,8 @@ def rig_cmd(cameras: tuple[str, ...], board: str, out: Path, names: tuple[str, .
     if report is not None:
         _write_report(report, rig, summary)
         summary["report"] = str(report)
-    files = {o.name: dict(o.files) for o in obs}
-    emit(summary, as_json=as_json, human=lambda: _human(rig, cmp, files))
+    file_map = {o.name: dict(o.files) for o in obs}
+    emit(summary, as_json=as_json, human=lambda: _human(rig, cmp, file_map))
 
 
 @click.command("rectify")

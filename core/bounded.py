@@ -144,8 +144,8 @@ def _forked(fn: Callable[..., Any], seconds: float, args: Any, kwargs: Any) -> A
         os._exit(code)
     os.close(w)
     try:
-        data = _read_until(r, time.monotonic() + seconds, None)
-        if data is None:
+        got = _read_until(r, time.monotonic() + seconds, None)
+        if got is None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, 9)
             raise TimeLimitError(f"no result within {seconds:g} s")
@@ -153,7 +153,7 @@ def _forked(fn: Callable[..., Any], seconds: float, args: Any, kwargs: Any) -> A
         os.close(r)
         with contextlib.suppress(ChildProcessError):
             os.waitpid(pid, 0)
-    return _outcome(data)
+    return _outcome(got)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 import struct
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,7 +94,8 @@ def read_png_u8(path: str | os.PathLike[str]) -> NDArray[np.uint8] | None:
             return None
         body = view[pos + 8 : pos + 8 + length]
         # the chunk's CRC-32 (of its type and data), as libpng checks it: 4 ms for 10 MB
-        if kind in (b"IHDR", b"IDAT") and imagecodecs.deflate_crc32(body, imagecodecs.deflate_crc32(kind)) != (
+        crc = imagecodecs.deflate_crc32  # cast: its stubs say bytes; it takes any buffer, as this memoryview
+        if kind in (b"IHDR", b"IDAT") and crc(cast(bytes, body), crc(kind)) != (
             struct.unpack_from(">I", data, end - 4)[0]
         ):
             return None

@@ -49,7 +49,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -727,7 +727,8 @@ def flat_field_residual(
     -------
     FlatFieldResidual
     """
-    frames = [np.asarray(flats)] if isinstance(flats, np.ndarray) else [np.asarray(f) for f in flats]
+    frames = ([np.asarray(flats)] if isinstance(flats, np.ndarray)
+              else [np.asarray(f) for f in cast("Sequence[ArrayLike]", flats)])
     flat = average_frames(frames, darks).astype(np.float64)
     if flat.ndim == 2:
         flat = flat[..., None]
@@ -808,7 +809,7 @@ def _fit_tiles(
 
     # the two or three nonlinear parameters are found on every other tile in each direction
     # (plenty for them, and 4x faster); the linear ones then on every tile
-    sub = np.zeros(med.shape[:2], dtype=bool)
+    sub: NDArray[np.bool_] = np.zeros(med.shape[:2], dtype=bool)
     sub[::2, ::2] = True
     sub = sub.ravel()
     p = np.array([*(c0 if fit_centre else ()), *((0.5,) if pinhole else ())], dtype=np.float64)
@@ -905,7 +906,8 @@ def fit_vignetting(
         Bad input, or a fit whose residual beyond noise exceeds ``max_residual`` (the message
         says whether a camera model (``--camera``) or a measured flat is the remedy).
     """
-    frames = [np.asarray(flats)] if isinstance(flats, np.ndarray) else [np.asarray(f) for f in flats]
+    frames = ([np.asarray(flats)] if isinstance(flats, np.ndarray)
+              else [np.asarray(f) for f in cast("Sequence[ArrayLike]", flats)])
     flat = average_frames(frames, darks)
     if flat.ndim == 2:
         flat = flat[..., None]
@@ -920,7 +922,8 @@ def fit_vignetting(
         raise ValueError(f"camera image size {tuple(camera.image_size)} does not match the model size {size}")
     if use_cam_cos4:
         cam_s = camera if s == 1 else camera.scaled(s)
-        flat = flat / _cos4_map(cam_s)[..., None].astype(np.float32)
+        # np.divide: numpy 2.4's stubs type this float32 / float32 as complex128
+        flat = np.divide(flat, _cos4_map(cam_s)[..., None].astype(np.float32))
     b = block or _default_block(h, w)
     med, gx, gy = _block_median(flat, b)
     # tile centres in the model's pixel coordinates
@@ -946,9 +949,10 @@ def fit_vignetting(
     elif pinhole and a > 1e-9:
         cam_dict = _pinhole_camera(size, (cx, cy), a).to_dict()
         natural = f"cos^4 of a distortion-free pinhole of fitted focal length {hd / math.sqrt(a):.1f} px (no camera)"
+    k3 = cast("tuple[tuple[float, float, float], ...]", tuple(tuple(float(v) for v in r) for r in k))
     provisional = VignettingModel(
         size,
-        (VignettingEntry(k=tuple(tuple(float(v) for v in r) for r in k), centre_px=(cx, cy), camera=cam_dict),),  # type: ignore[arg-type]
+        (VignettingEntry(k=k3, centre_px=(cx, cy), camera=cam_dict),),
         cos4=cam_dict is not None,
     )
     fall = provisional.falloff(out_size=(w, h), channels=nch).astype(np.float64)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -253,7 +253,8 @@ class RigCalibration:
                 str(k): np.asarray(v, dtype=np.float64) for k, v in d.get("T_ref_board", {}).items()
             },
             board=str(d.get("board", "")),
-            spanning_tree=tuple(tuple(int(x) for x in e) for e in d.get("spanning_tree", [])),
+            spanning_tree=cast("tuple[tuple[int, int], ...]",
+                               tuple(tuple(int(x) for x in e) for e in d.get("spanning_tree", []))),
             n_iterations=int(d.get("n_iterations", 1)),
             uncertainty_method=str(d.get("uncertainty_method", "")),
             baseline_std_iid_m={str(k): float(v) for k, v in d.get("baseline_std_iid_m", {}).items()},
@@ -277,9 +278,9 @@ class RigCalibration:
             sd = self.baseline_std_m.get(k, math.nan)
             lines.append(f"  baseline {k}: {1e3 * v:.3f} +/- {1e3 * sd:.3f} mm")
         if self.board_warp_m is not None:
-            sd = self.board_warp_std_m or (math.nan, math.nan)
-            lines.append(f"  board warp (centre): x {1e3 * self.board_warp_m[0]:.3f} +/- {1e3 * sd[0]:.3f} mm, "
-                         f"y {1e3 * self.board_warp_m[1]:.3f} +/- {1e3 * sd[1]:.3f} mm")
+            wsd = self.board_warp_std_m or (math.nan, math.nan)
+            lines.append(f"  board warp (centre): x {1e3 * self.board_warp_m[0]:.3f} +/- {1e3 * wsd[0]:.3f} mm, "
+                         f"y {1e3 * self.board_warp_m[1]:.3f} +/- {1e3 * wsd[1]:.3f} mm")
         return "\n".join(lines)
 
 

@@ -85,7 +85,7 @@ class Scene:
     @property
     def shape(self) -> tuple[int, int]:
         """(H, W) of the scene."""
-        return self.mask.shape  # type: ignore[return-value]
+        return self.mask.shape
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a plain JSON-able dict."""
@@ -388,7 +388,7 @@ def render(
     if isinstance(scene, Scene):
         normals = scene.normals
         m = scene.mask if mask is None else np.asarray(mask, bool) & scene.mask
-        z = scene.height if height is None else np.asarray(height, np.float64)
+        z: NDArray[np.float64] | None = scene.height if height is None else np.asarray(height, np.float64)
         name = scene.name
     else:
         normals = np.asarray(scene, np.float32)
@@ -408,7 +408,7 @@ def render(
         e = e[:, None]
     if e.shape[0] != k or e.ndim != 2:
         raise ValueError(
-            f"intensities: expected ({k},) or ({k}, C) for {k} lights, got {np.shape(intensities)}"
+            f"intensities: expected ({k},) or ({k}, C) for {k} lights, got {np.asarray(intensities).shape}"
         )
     a = np.asarray(albedo, np.float64)
     if a.ndim in (0, 2):
