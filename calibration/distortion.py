@@ -30,8 +30,6 @@ References
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -539,17 +537,6 @@ def _threads(n: int) -> int:
     return max(1, min(default_workers(), n // _THREAD_MIN))
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}  # by thread count, created on first use
-if hasattr(os, "register_at_fork"):  # a forked child has the pools but not their threads
-    os.register_at_fork(after_in_child=_POOLS.clear)
-
-
-def _pool(workers: int) -> ThreadPoolExecutor:
-    if workers not in _POOLS:
-        _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camoptics-distc")
-    return _POOLS[workers]
-
-
 def _rt_inverse_c(
     ext: Any,
     points: NDArray[np.float64],
@@ -576,7 +563,9 @@ def _rt_inverse_c(
         s, e = bounds[i], bounds[i + 1]
         ext.rt_inverse(points[s:e], coeffs, r_max, rays[s:e], ok[s:e], True, kin, boundary)
 
-    list(_pool(workers).map(part, range(len(bounds) - 1)))
+    from camoptics.core.batch import thread_pool
+
+    list(thread_pool(workers, "camoptics-distc").map(part, range(len(bounds) - 1)))
     return rays, ok
 
 

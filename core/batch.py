@@ -17,7 +17,7 @@ import contextlib
 import os
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -30,6 +30,7 @@ __all__ = [
     "failures_summary",
     "in_worker",
     "run_batch",
+    "thread_pool",
     "worker_mode",
 ]
 
@@ -67,6 +68,36 @@ def _describe(exc: BaseException) -> str:
 
 
 _IN_WORKER = False
+
+
+_THREAD_POOLS: dict[tuple[str, int], ThreadPoolExecutor] = {}  # by (name, size), made on first use
+if hasattr(os, "register_at_fork"):  # a forked child has the pools but not their threads
+    os.register_at_fork(after_in_child=_THREAD_POOLS.clear)
+
+
+def thread_pool(workers: int, name: str = "camoptics") -> ThreadPoolExecutor:
+    """A persistent pool of ``workers`` threads for the GIL-free C kernels, one per ``name``.
+
+    Starting threads costs ~0.5 ms a call, as much as a kernel's block of work, so the pool
+    lives for the process; a forked child (which has the pools but not their threads) starts
+    new ones.
+
+    Parameters
+    ----------
+    workers : int
+        Number of threads.
+    name : str
+        The kernel's name; also the threads' name prefix.
+
+    Returns
+    -------
+    concurrent.futures.ThreadPoolExecutor
+        The same pool for the same ``(name, workers)``.
+    """
+    key = (name, int(workers))
+    if key not in _THREAD_POOLS:
+        _THREAD_POOLS[key] = ThreadPoolExecutor(max_workers=key[1], thread_name_prefix=name)
+    return _THREAD_POOLS[key]
 
 
 def in_worker() -> bool:

@@ -551,20 +551,6 @@ def _blas_threads() -> int:
     return max(1, min(min(counts) if counts else 1, os.cpu_count() or 1))
 
 
-_POOLS: dict[int, Any] = {}  # thread pools of the least-squares kernel, by size
-if hasattr(os, "register_at_fork"):  # a forked child has the pools but not their threads
-    os.register_at_fork(after_in_child=_POOLS.clear)
-
-
-def _pool(workers: int) -> Any:
-    """A persistent pool of ``workers`` threads (starting threads cost ~0.5 ms a call)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    if workers not in _POOLS:
-        _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="camoptics-lsc")
-    return _POOLS[workers]
-
-
 #: Use the compiled least-squares kernel when it was built (tests switch it off to compare).
 _USE_EXTENSION = True
 _KERNEL_PIXELS = 1 << 16  # pixels per thread below which the kernel runs on one thread
@@ -602,7 +588,7 @@ def _ls_c(
     passes. The kernel reads each tile of 2048 pixels once (the residual re-reads it from the
     cache) on as many threads as the BLAS may use (one inside a batch worker), GIL released.
     """
-    from camoptics.core.batch import in_worker
+    from camoptics.core.batch import in_worker, thread_pool
 
     k = flat.shape[0]
     n_pix = flat.shape[1] if idx is None else idx.size
@@ -621,7 +607,7 @@ def _ls_c(
     if threads == 1:
         part(0)
     else:
-        list(_pool(threads).map(part, range(0, n_pix, step)))
+        list(thread_pool(threads, "camoptics-lsc").map(part, range(0, n_pix, step)))
 
 
 def _ls_streamed(
