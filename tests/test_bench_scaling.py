@@ -13,7 +13,18 @@ from benchmarks import bench_scaling
 
 
 @pytest.mark.slow
-def test_every_sweep_runs_on_tiny_sizes(tmp_path, capsys):
+def test_every_sweep_runs_on_tiny_sizes(tmp_path, capsys, monkeypatch):
+    """One tiny run of ``main``: its table and plots, and the points it measured (caught on the
+    way, so the sweeps run once)."""
+    caught: list[list[bench_scaling.Point]] = []
+    real_run = bench_scaling.run
+
+    def run_and_keep(*args, **kwargs):
+        pts = real_run(*args, **kwargs)
+        caught.append(pts)
+        return pts
+
+    monkeypatch.setattr(bench_scaling, "run", run_and_keep)
     assert bench_scaling.main(["--tiny", "--plots", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     for sweep in bench_scaling.SWEEPS:
@@ -21,14 +32,12 @@ def test_every_sweep_runs_on_tiny_sizes(tmp_path, capsys):
     assert "time ~ work^a" in out
     for name in ("scaling_time.png", "scaling_memory.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def test_points_cover_each_series_and_size():
+    # every series has one point a size
+    (pts,) = caught
     sizes = bench_scaling.tiny()
-    pts = bench_scaling.run(sizes, only=["photometric", "integrate"])
     by = {(p.sweep, p.series, p.work) for p in pts}
-    assert len(by) == len(pts)  # one point a series and size
-    assert {p.sweep for p in pts} == {"photometric vs pixels", "photometric vs lights", "integrate vs pixels"}
+    assert len(by) == len(pts)
+    assert {"photometric vs pixels", "photometric vs lights", "integrate vs pixels"} <= {p.sweep for p in pts}
     assert all(p.seconds > 0 and p.peak_mb >= 0 for p in pts if not p.note)
     assert len({p.work for p in pts if p.sweep == "photometric vs lights"}) == len(sizes.lights)
 
