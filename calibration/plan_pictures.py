@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from camoptics.calibration.models import CameraModel
 from camoptics.calibration.plan import BoardPose, CapturedView, CapturePlan, outline_px, predicted_covariance
-from camoptics.calibration.report import new_figure, png_base64
+from camoptics.calibration.report import image_axes, new_figure, png_base64
 from camoptics.calibration.targets import Board, parse_board
 
 __all__ = ["ACCENT", "BLUE", "coverage_pngs", "pose_preview_png", "write_previews"]
@@ -52,15 +52,6 @@ def _png_bytes(fig: Any) -> bytes:
     buf = io.BytesIO()
     im.quantize(256, method=Image.Quantize.MEDIANCUT).save(buf, "PNG", optimize=True)
     return buf.getvalue()
-
-
-def _image_axes(ax: Any, size: tuple[int, int]) -> None:
-    w, h = size
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (px)")
-    ax.set_ylabel("y (px)")
 
 
 def _zone_lines(ax: Any, size: tuple[int, int]) -> None:
@@ -121,7 +112,7 @@ def pose_preview_png(
                 bbox={"boxstyle": "circle,pad=0.15", "facecolor": "white", "edgecolor": BLUE, "lw": 0.8})
     ax.plot([a[0, 0]], [a[0, 1]], "o", color=BLUE, ms=6)
     _zone_lines(ax, model.image_size)
-    _image_axes(ax, model.image_size)
+    image_axes(ax, model.image_size)
     reg = pose.image_region
     ax.set_title(f"pose {index} of {total}: {reg['zone']}, {pose.distance_m:.2f} m, tilt {pose.tilt_deg:.0f} deg",
                  fontsize=9)
@@ -206,13 +197,13 @@ def coverage_pngs(plan: CapturePlan, *, cells: tuple[int, int] = (8, 6)) -> tupl
                 c = p.image_region["center_px"]
                 a1.text(c[0], c[1], str(n), color=ACCENT, fontsize=10, fontweight="bold", ha="center", va="center")
         fig.colorbar(im, ax=a1, label="corners", shrink=0.85)
-        _image_axes(a1, model.image_size)
+        image_axes(a1, model.image_size)
         a1.set_title(("as it stands: " if k == 0 else f"after the {len(plan.poses)} planned views: ")
                      + f"{len(views)} views, corners per cell", fontsize=9)
         if m is None:
             a2.text(0.5, 0.5, "not constrained by these views", ha="center", va="center", transform=a2.transAxes,
                     fontsize=9, color="#4a5560")
-            _image_axes(a2, model.image_size)
+            image_axes(a2, model.image_size)
             a2.set_title("projection uncertainty: none (too few views)", fontsize=9)
         else:
             xs, ys, g = m
@@ -226,7 +217,7 @@ def coverage_pngs(plan: CapturePlan, *, cells: tuple[int, int] = (8, 6)) -> tupl
                 except (ValueError, TypeError):
                     pass
             fig.colorbar(im2, ax=a2, label="px", shrink=0.85)
-            _image_axes(a2, model.image_size)
+            image_axes(a2, model.image_size)
             worst = float(np.nanmax(g)) if np.isfinite(g).any() else math.nan
             a2.set_title(f"projection uncertainty at infinity, 1-sigma: worst {worst:.3g} px", fontsize=9)
         fig.tight_layout()

@@ -69,7 +69,8 @@ def _fig(w: float = 6.4, h: float = 4.2) -> tuple[Any, Any]:
     return plt.subplots(figsize=(w, h))
 
 
-def _image_axes(ax: Any, size: tuple[int, int]) -> None:
+def image_axes(ax: Any, size: tuple[int, int]) -> None:
+    """Set ``ax`` to the image's pixel frame: pixel centres at integers, y down, in px."""
     w, h = size
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
@@ -99,7 +100,7 @@ def _plot_residual_field(size: tuple[int, int], pts: NDArray[np.float64], res: N
     if outl.size:
         ax.plot(outl[:, 0], outl[:, 1], "rx", ms=5, label="outliers")
         ax.legend(fontsize=8, loc="lower right")
-    _image_axes(ax, size)
+    image_axes(ax, size)
     ax.set_title(f"residuals x{scale:.3g} (projected - observed)", fontsize=9)
     return _png(fig)
 
@@ -152,7 +153,7 @@ def _plot_grid_map(size: tuple[int, int], values: NDArray[np.float64], title: st
                             ha="center", va="center", fontsize=7,
                             color="white" if v[j, i] > 0.5 * top else "black")
     fig.colorbar(im, ax=ax, label=label, shrink=0.85)
-    _image_axes(ax, size)
+    image_axes(ax, size)
     ax.set_title(title, fontsize=9)
     return _png(fig)
 
@@ -181,7 +182,7 @@ def _plot_distortion(model: CameraModel) -> str:
     ax.quiver(X[::2, ::2], Y[::2, ::2], d[::2, ::2, 0], d[::2, ::2, 1], color="w", angles="xy",
               scale_units="xy", scale=1, width=0.003)
     fig.colorbar(im, ax=ax, label="distortion off pinhole (px)", shrink=0.85)
-    _image_axes(ax, model.image_size)
+    image_axes(ax, model.image_size)
     ax.set_title(f"{model.lens_model}: pinhole pixel - distorted pixel (to scale)", fontsize=9)
     return _png(fig)
 

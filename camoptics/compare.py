@@ -38,6 +38,7 @@ def _plot(path: Path, diff: Any, size: tuple[int, int], names: tuple[str, str]) 
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from camoptics.calibration.report import image_axes
     from camoptics.core.io import atomic_path
 
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -56,12 +57,7 @@ def _plot(path: Path, diff: Any, size: tuple[int, int], names: tuple[str, str]) 
     circ = plt.Circle(diff.focus_center, diff.focus_radius_px, fill=False, color="r", ls="--", lw=1)
     ax.add_patch(circ)
     fig.colorbar(im, ax=ax, label="projection difference (px)")
-    w, h = size
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (px)")
-    ax.set_ylabel("y (px)")
+    image_axes(ax, size)
     ax.set_title(f"{names[0]} vs {names[1]} (red: fit region)", fontsize=9)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
