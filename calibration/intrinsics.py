@@ -575,9 +575,17 @@ def _spline_start(
 ) -> tuple[_Solve, CameraModel]:
     """A splined model that reproduces the better of an opencv5 and a fisheye fit, with that
     fit's poses (:func:`camoptics.calibration.splined.fit_to_model`); its control values become
-    the centre of the spline's prior (``state["spline_center"]``)."""
+    the centre of the spline's prior (``state["spline_center"]``).
+
+    The opencv5 fit is the default one, regularised (:func:`camoptics.calibration.solver.distortion_prior`):
+    OpenCV's unregularised fit extrapolates wildly to the image corners (left*.jpg: its halves
+    differ by 7.9 px there, the regularised fit's by 4.2 px), and the spline's prior carries that
+    extrapolation into the corners wherever no board reached them (centred on OpenCV's fit the
+    splined halves differ by 5.4 px at a corner of left*.jpg, on the regularised fit by 3.5 px).
+    """
     import cv2
 
+    from camoptics.calibration.solver import DISTORTION_PRIOR_SIGMA, board_extent
     from camoptics.calibration.splined import config_for, field_angle, fit_to_model
 
     best: tuple[float, _Solve, CameraModel] | None = None
@@ -592,6 +600,9 @@ def _spline_start(
             errors.append(f"{lens}: {exc}")
             continue
         cam0 = CameraModel(size, s0.K, s0.dist, lens)
+        if lens == "opencv5":  # the default opencv5 fit: regularised, as calibrate(model="opencv5")
+            s0, cam0, _ = _refine(cam0, s0, obj, img, [], False, {"coefficient_sigma": DISTORTION_PRIOR_SIGMA},
+                                  False, board_extent(obj))  # fmt: skip
         rep = check_valid_region(cam0, np.concatenate(img))
         if not rep.covers_points:
             errors.append(f"{lens}: {rep.message}")
