@@ -618,12 +618,16 @@ def _spline_start(
     if cfg is None:
         cfg = config_for(base, np.concatenate(img), knots, fov_deg)
         state["cfg"] = cfg
-    cam = fit_to_model(base, cfg, max_angle=field_angle(base, np.concatenate(img)))
+    max_angle = field_angle(base, np.concatenate(img))
+    cam = fit_to_model(base, cfg, max_angle=max_angle)
     if "spline_center" not in state:
         # the smoothness prior's centre: this parametric fit (within the observed field), so that
         # the prior pulls towards the lens the data show, not towards the plain stereographic
-        # projection (a 180-degree fisheye is 0.4 normalised units away from it at its edge)
-        state["spline_center"] = (cam.dist.copy(), base.lens_model)
+        # projection (a 180-degree fisheye is 0.4 normalised units away from it at its edge); the
+        # fit itself is recorded so that the uncertainty can count the centre's own error
+        state["spline_center"] = (cam.dist.copy(), base.lens_model,
+                                  {"lens_model": base.lens_model, "params": base.params.tolist(),
+                                   "max_angle_rad": max_angle})  # fmt: skip
     return _Solve(cam.K.copy(), cam.dist.copy(), s0.rvecs, s0.tvecs), cam
 
 
@@ -810,8 +814,8 @@ def calibrate(
         if refining:
             spec = prior_spec
             if splined and prior_spec is not None and "spline_center" in nonlocal_state:
-                c0, lens0 = nonlocal_state["spline_center"]
-                spec = {**prior_spec, "spline_center": c0, "spline_center_from": lens0}
+                c0, lens0, fit0 = nonlocal_state["spline_center"]
+                spec = {**prior_spec, "spline_center": c0, "spline_center_from": lens0, "spline_center_fit": fit0}
             s, cam0, nonlocal_state["prior"] = _refine(
                 cam0, s, o_, i_, fixed, fix_aspect_ratio, spec, board_warp, extent
             )

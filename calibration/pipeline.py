@@ -230,6 +230,7 @@ def _solver_summary(cal: Calibration) -> dict[str, Any]:
     prior = cal.prior
     if prior and "spline_center" in prior:  # 2 Nx Ny numbers: the summary names their source
         prior = {**prior, "spline_center": f"the initial {prior.get('spline_center_from')} fit"}
+        prior.pop("spline_center_fit", None)
     out: dict[str, Any] = {"regularization": prior}
     if cal.model.is_splined:  # the control values' 1-sigma would swamp the summary
         out["stddev"] = {k: v for k, v in cal.stddev.items() if k in ("fx", "fy", "cx", "cy")}

@@ -207,6 +207,7 @@ def distortion_prior(
     spline_curvature_sigma: float = 0.005,
     spline_center: ArrayLike | None = None,
     spline_center_from: str | None = None,
+    spline_center_fit: dict[str, Any] | None = None,
     scale: float = 1.0,
 ) -> Prior:
     """The regularisation of ``model``'s intrinsics as a Gaussian prior.
@@ -232,6 +233,9 @@ def distortion_prior(
         plain stereographic projection).
     spline_center_from : str, optional
         What ``spline_center`` is (recorded in ``spec`` only).
+    spline_center_fit : dict, optional
+        The parametric fit ``spline_center`` reproduces (``lens_model``, ``params``,
+        ``max_angle_rad``; recorded in ``spec`` only, for the uncertainty of the centre).
     scale : float
         Multiplies every 1-sigma above (the calibration's noise-floor weighting).
 
@@ -302,6 +306,8 @@ def distortion_prior(
         if spline_center is not None:
             spec["spline_center"] = np.asarray(spline_center, dtype=np.float64).ravel().tolist()
             spec["spline_center_from"] = spline_center_from
+            if spline_center_fit is not None:
+                spec["spline_center_fit"] = spline_center_fit
     else:
         if coefficient_sigma > 0:
             for j, name in enumerate(model.coefficient_names):

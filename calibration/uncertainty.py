@@ -931,6 +931,8 @@ def covariance_with_model_error(
             spline_center=spec.get("spline_center"), spline_center_from=spec.get("spline_center_from"),
             center_fraction=float(spec["center_fraction"]), scale=float(spec.get("scale", 1.0)),
         )  # fmt: skip
+        if spec.get("spline_center_fit"):
+            prior = _with_uncertain_center(prior, full, spec, rv, tv, objs, imgs, masks, s_u)
     else:
         prior = distortion_prior(full, coefficient_sigma=s_u) if spec is not None else None
     warp_m = getattr(calibration, "board_warp_m", None)
@@ -957,8 +959,9 @@ def covariance_with_model_error(
         prior_sigma=None if splined else s_u if prior is not None else None,
         shift_px={k: _num(v) for k, v in zip(NAMED_POINTS, shift, strict=True)},
         method=(
-            f"the spline's smoothness prior loosened {SPLINE_UNCERTAINTY_FACTOR:g}x: its posterior plus the "
-            "squared shift to it" if splined else
+            f"the spline's smoothness prior loosened {SPLINE_UNCERTAINTY_FACTOR:g}x"
+            + (" about an uncertain centre (the initial fit's covariance)" if spec.get("spline_center_fit") else "")
+            + ": its posterior plus the squared shift to it" if splined else
             (", ".join(held) + " held at " + ", ".join(f"{full.params[full.param_names.index(n)]:g}" for n in held)
              + " freed" + ("" if prior is None else " and the prior's shrinkage" if tight else "") if held
              else "the prior's shrinkage")
@@ -971,3 +974,59 @@ def covariance_with_model_error(
                               sigma_px=cu.sigma_px, n_observations=cu.n_observations, n_free=cu.n_free,
                               rms_px=own.rms_px)  # fmt: skip
     return out, info
+
+
+def _with_uncertain_center(
+    prior: Any,
+    model: CameraModel,
+    spec: dict[str, Any],
+    rvecs: NDArray[np.float64],
+    tvecs: NDArray[np.float64],
+    objs: Sequence[NDArray[np.float64]],
+    imgs: Sequence[NDArray[np.float64]],
+    masks: Sequence[NDArray[np.bool_]],
+    coefficient_sigma: float,
+) -> Any:
+    """The splined model's prior with its centre's own error added to the prior covariance.
+
+    The centre ``c0`` of the spline's prior is the control grid that reproduces a parametric fit
+    of the same data (``spec["spline_center_fit"]``, :func:`camoptics.calibration.splined.fit_to_model`),
+    an estimate, not a known lens: treating it as exact makes the reported uncertainty of a stiff
+    prior as small as the prior wherever that fit is wrong. Here ``Var(c0) = J C J^T``, with ``C``
+    the parametric fit's intrinsics covariance on the same inliers (weak prior ``N(0, s^2)`` per
+    coefficient for the pinhole family, as the reported uncertainty of those models) and ``J`` the
+    derivative of the control grid with respect to its parameters (finite differences; the fit is
+    linear in the projected pixels), and the spline block's prior covariance becomes
+    ``(L^T L)^-1 + Var(c0)`` (the sum of two independent Gaussian errors).
+    """
+    from camoptics.calibration.solver import Prior, distortion_prior
+    from camoptics.calibration.splined import SplineConfig, fit_to_model
+
+    fit = spec["spline_center_fit"]
+    th = np.asarray(fit["params"], dtype=np.float64)
+    K = np.array([[th[0], 0.0, th[2]], [0.0, th[1], th[3]], [0.0, 0.0, 1.0]])
+    base = CameraModel(model.image_size, K, th[4:], str(fit["lens_model"]))
+    cfg = SplineConfig.parse(model.lens_model)
+    max_angle = None if fit.get("max_angle_rad") is None else float(fit["max_angle_rad"])
+    base_prior = None if base.is_fisheye else distortion_prior(base, coefficient_sigma=coefficient_sigma)
+    cb = parameter_covariance(base, rvecs, tvecs, objs, imgs, masks, prior=base_prior)
+    P = len(base.param_names)
+    C = cb.covariance[:P, :P]
+    c0 = fit_to_model(base, cfg, max_angle=max_angle).dist
+    J = np.zeros((c0.size, P))
+    for j in range(P):
+        h = 1e-6 * max(1.0, abs(float(base.params[j])))
+        p = base.params.copy()
+        p[j] += h
+        J[:, j] = (fit_to_model(base.with_params(p), cfg, max_angle=max_angle).dist - c0) / h
+    L = np.asarray(prior.L, dtype=np.float64)
+    spline_rows = np.any(L[:, 4:] != 0, axis=1)
+    Ls = L[spline_rows][:, 4:]
+    cov_prior = np.linalg.inv(Ls.T @ Ls) + J @ C @ J.T
+    cov_prior = 0.5 * (cov_prior + cov_prior.T)
+    Lnew = np.linalg.cholesky(np.linalg.inv(cov_prior)).T  # Lnew^T Lnew = cov_prior^-1
+    center = np.asarray(spec["spline_center"], dtype=np.float64).ravel()
+    rows = np.zeros((Lnew.shape[0], L.shape[1]))
+    rows[:, 4:] = Lnew
+    return Prior(np.concatenate([L[~spline_rows], rows]),
+                 np.concatenate([np.asarray(prior.b)[~spline_rows], Lnew @ center]), dict(prior.spec))
