@@ -241,3 +241,74 @@ def test_splined_on_the_real_fisheye_is_honest_and_mrcal_projects_it(shared_data
     )
     r = subprocess.run([py, "-c", code], capture_output=True, text=True, check=True)
     assert np.max(np.abs(np.array(json.loads(r.stdout)) - cv.model_a.project(v))) < 0.01
+
+
+def _corner_max(cv):
+    return max(cv.diff.named_px[k] for k in ("top_left", "top_right", "bottom_left", "bottom_right"))
+
+
+@pytest.mark.slow
+def test_splined_corners_cross_validate_no_worse_than_opencv5_on_renders():
+    """Issue 19: the splined model's even/odd halves differ at the image corners by no more than
+    the default opencv5's. Ground truth: mrcal 2.2's OPENCV8 fit of left*.jpg (research notes 4b;
+    k4..k6 small, so opencv5 nearly but not exactly follows it), 12 random views, 0.15 px noise.
+    Measured (largest of the four corners, px): seed 0 splined 11.05 / opencv5 13.30, seed 2
+    4.92 / 5.04; with the spline's prior centred on OpenCV's unregularised opencv5 fit (the old
+    start) 6.55 / 13.30 and 7.91 / 5.04 (worse than opencv5); seed 1 20.6 / 89.0 (left out: 30 s)."""
+    from camoptics.calibration.crossval import cross_validate
+
+    cam = CameraModel((640, 480), [[540.0, 0, 330.0], [0, 538.0, 236.0], [0, 0, 1]],
+                      [-0.2655, 0.0222, 0.0011, -0.0001, 0.1546, 0.0139, 0.0040, -0.0098], "opencv8")
+    for seed in (0, 2):
+        views, _ = _projected_views(cam, 12, 0.15, seed)
+        cvs = {m: cross_validate(views, lambda sub, m=m: calibrate(sub, model=m).model) for m in ("opencv5", "splined")}
+        assert _corner_max(cvs["splined"]) <= _corner_max(cvs["opencv5"]), (
+            seed, _corner_max(cvs["splined"]), _corner_max(cvs["opencv5"]))
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_splined_on_left_cross_validates_no_worse_than_opencv5_and_mrcal_projects_it(shared_data, tmp_path):
+    """left*.jpg (13 views), even / odd halves, the reported uncertainty of each half
+    (covariance_with_model_error). Measured: the splined halves differ by at most 3.55 px at the
+    four corners (opencv5 with its default prior: 4.18 px; OpenCV's unregularised opencv5 7.9 px;
+    mrcal 2.2's own splined model with the same 12 x 9 knots and fov on the same corners
+    21.3 px, its OPENCV5 6.05 px), every in-data grid point within 3 predicted sigma (median
+    ratio 0.80). mrcal reads the export of a half and projects within 0.01 px of ours."""
+    from camoptics.calibration.crossval import cross_validate
+    from camoptics.calibration.detect import DetectionSettings, detect_sources
+    from camoptics.calibration.uncertainty import covariance_with_model_error
+
+    imgs = sorted(shared_data("calib", "opencv_samples_left_right").glob("left*.jpg"))
+    dets = detect_sources(imgs, "chessboard:9x6:25mm", DetectionSettings(timeout_s=None), workers=1, progress=False,
+                          cache=False).detections  # fmt: skip
+    assert len(dets) == 13
+
+    def solve(model):
+        def run(sub):
+            cal = calibrate(sub, model=model)
+            return cal.model, covariance_with_model_error(cal, sub)[0]
+        return run
+
+    pts = [d.image_points for d in dets]
+    cv5 = cross_validate(dets, solve("opencv5"), observed_points=pts)
+    cvs = cross_validate(dets, solve("splined"), observed_points=pts)
+    assert _corner_max(cvs) <= _corner_max(cv5), (_corner_max(cvs), _corner_max(cv5))
+    ratio = cvs.diff.diff_px / cvs.predicted_map_px
+    ok = cvs.in_data & np.isfinite(ratio)
+    assert ok.sum() > 300 and np.mean(ratio[ok] <= 3) >= 0.95 and 0.4 < np.median(ratio[ok]) < 1.5
+
+    py = _mrcal_python()
+    if py is None:
+        pytest.skip("mrcal is not importable by /usr/bin/python3 (apt-get install python3-mrcal)")
+    path = export_camera(tmp_path / "left.cameramodel", cvs.model_a, "mrcal")
+    X, Y = np.meshgrid(np.linspace(0, 639, 20), np.linspace(0, 479, 15))
+    v = cvs.model_a.unproject(np.stack([X, Y], -1).reshape(-1, 2))
+    np.save(tmp_path / "v.npy", v)
+    code = (
+        "import mrcal, numpy as np, json\n"
+        f"m = mrcal.cameramodel('{path}')\n"
+        f"print(json.dumps(mrcal.project(np.load('{tmp_path / 'v.npy'}'), *m.intrinsics()).tolist()))\n"
+    )
+    r = subprocess.run([py, "-c", code], capture_output=True, text=True, check=True)
+    assert np.max(np.abs(np.array(json.loads(r.stdout)) - cvs.model_a.project(v))) < 0.01
