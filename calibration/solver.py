@@ -35,10 +35,21 @@ The priors (:func:`distortion_prior`):
   outliers, halves 1.85 px apart (median inside 95 % of the image circle; p95 5.8, max 21 px;
   1.5x the predicted sigma), against the fisheye model's 0.79 px (p95 4.3, max 9.9): ten images
   do not pin down 216 control values as well as the four terms of a model that fits the lens.
-  On left*.jpg the halves differ by at most 5.4 px at the corners (opencv5: 7.9 px), within 1.7
-  predicted sigma. The smoothness 1-sigma is 0.005 (0.01 gave the same on dyfcalid, 1.1 sigma,
+  On left*.jpg the halves differ by at most 3.55 px at the corners (opencv5 with its default
+  prior: 4.18 px, without: 7.9 px; centred on OpenCV's unregularised opencv5 fit instead of the
+  regularised one the spline gave 5.4 px). mrcal 2.2's own splined model, same knots and
+  fov_x_deg, on the same corners and halves: 21.3 px at a corner of left*.jpg (its OPENCV5:
+  6.05 px) and 3.2 px median inside the fisheye's data (1.3 px with 12 x 12 knots).
+  The smoothness 1-sigma is 0.005 (0.01 gave the same on dyfcalid, 1.1 sigma,
   but 8.3 px at a corner of left*.jpg; 0.02: 11.3 px; centring only the magnitude or only the
-  smoothness term: 25 and 17 px inside the dyfcalid data). The spline's own posterior
+  smoothness term: 25 and 17 px inside the dyfcalid data). Stiffer priors bring the fisheye's
+  halves to the fisheye model's (smoothness 0.001: 1.31 px; 0.0002 with a magnitude 1-sigma of
+  0.01: 0.77 px, left*.jpg 3.29 px) but leave the reported uncertainty too small on renders of
+  a Kannala-Brandt fisheye (within 3 sigma at 92-94 % of the in-data grid, three seeds, against
+  97-98 % at the default) and make one of the three 29 % worse than the default: not adopted.
+  The 12 x 9 knots of the fisheye span fov_x_deg = 233 (the vertical field sets the spacing), so
+  the starting spline reproduces the fisheye fit only to 0.15 px (median at the corners; 12 x 12
+  knots: 0.02 px). The spline's own posterior
   covariance is then over-confident on the fisheye (the halves' difference within 3 predicted
   sigma at 80 % of the in-data grid inside 95 % of the image circle, median ratio 1.6; at 0.8 of
   the circle's radius on the diagonals up to 5 sigma), honest on left*.jpg (100 %, 1.24). The
