@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterator, Sequence
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,6 +23,7 @@ from camoptics.calibration.rig.observations import CameraObservations, natural_k
 from camoptics.calibration.rig.transforms import (
     invert_transform,
     mean_transform,
+    rotation_derivatives,
     rotation_matrices,
     rotation_vectors,
     transform_from_rvec,
@@ -77,16 +78,7 @@ class _Problem:
     ) -> None:
         self.cam, self.frame, self.point, self.obs = cam_idx, frame_idx, point_idx, observed
         self.by_cam = [np.flatnonzero(cam_idx == c) for c in range(self.C)]
-        # (camera, frame, observation indices, residual rows) of every view, for the Jacobian
-        order = np.lexsort((frame_idx, cam_idx))
-        cf = cam_idx[order] * self.F + frame_idx[order]
-        starts = np.flatnonzero(np.r_[True, cf[1:] != cf[:-1]]) if cf.size else np.zeros(0, int)
-        ends = np.r_[starts[1:], cf.size]
-        self.groups = [
-            (int(cam_idx[order[a]]), int(frame_idx[order[a]]), order[a:e],
-             np.stack([2 * order[a:e], 2 * order[a:e] + 1], axis=1).ravel())
-            for a, e in zip(starts, ends, strict=True)
-        ]  # fmt: skip
+        self._jac_struct: dict[bytes, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], int]] = {}
 
     def pack(
         self,
@@ -167,60 +159,95 @@ class _Problem:
         """Analytic Jacobian of :meth:`residuals` (sparse CSR, ``(2 m, n)``, rows x/y interleaved;
         only the ``free`` columns when given).
 
-        Per (camera, frame) view, the composed pose ``T_cam_board = T_cam_ref T_ref_board`` is
-        projected with OpenCV's Jacobians (:func:`camoptics.calibration.uncertainty.project_with_jacobians`)
-        and chained to the two poses with ``cv2.composeRT``'s derivatives.
+        One projection with derivatives per camera, of all its observations at once
+        (:func:`camoptics.calibration.uncertainty.project_with_jacobians` at the identity pose, so
+        its ``d/dtvec`` is ``dq/dX_cam``), chained in numpy to the poses through
+        ``X_cam = R_c (R_b X_board + t_b) + t_c``: ``dX_cam/dt_c = I``, ``dX_cam/dr_c =
+        dR_c/dr_c X_ref``, ``dX_cam/dt_b = R_c``, ``dX_cam/dr_b = R_c dR_b/dr_b X_board`` and
+        ``dX_cam/dw = R_c R_b e_z basis`` (rotation derivatives:
+        :func:`camoptics.calibration.rig.transforms.rotation_derivatives`). Before issue 21 it
+        made one ``cv2.projectPoints`` and one ``cv2.composeRT`` call per view (27 on the
+        rendered sample, 12 ms a Jacobian against 2 ms now).
         """
-        import cv2
         from scipy.sparse import csr_matrix
 
         from camoptics.calibration.uncertainty import project_with_jacobians
 
-        col = np.arange(self.n) if free is None else np.where(free, np.cumsum(free) - 1, -1)
-        n_cols = self.n if free is None else int(free.sum())
         b = x[self.board_off : self.warp_off].reshape(self.F, 6)
+        Rb = rotation_matrices(b[:, :3])  # (F, 3, 3)
+        # dR_b/dv_k X as one matrix product per observation: (F, 3 j, 3 k, 3 l) -> (F, 9, 3)
+        dRb = np.ascontiguousarray(rotation_derivatives(b[:, :3]).transpose(0, 1, 3, 2)).reshape(self.F, 9, 3)
+        Xb = self.board_points(x, self.point)  # (m, 3)
+        f = self.frame
+        X_ref = np.einsum("nij,nj->ni", Rb[f], Xb) + b[f, 3:]
         models = self.unpack_models(x)
-        rows, cols, vals = [], [], []
-        d_b = np.zeros((6, 6))
-        d_c = np.zeros((6, 6))
-        for c, f, sel, rr in self.groups:
-            rb, tb = b[f, :3], b[f, 3:]
+        vals = []
+        zero = np.zeros(3)  # project at the identity pose: d/dtvec is then dq/dX_cam
+        for c in range(self.C):
+            sel = self.by_cam[c]
+            k = sel.size
+            if k == 0:
+                continue
             if c == self.ref:
-                rv, tv = rb, tb
-                d_b = np.eye(6)
+                Rc = np.eye(3)
+                Xc = X_ref[sel]
             else:
                 o = self.ext_off[c]
-                # cast: OpenCV's stubs type arrays as MatLike, without the dtype
-                rv, tv, *d = cast("list[NDArray[np.float64]]", cv2.composeRT(rb, tb, x[o : o + 3], x[o + 3 : o + 6]))
-                # d(rv, tv) / d(rb, tb) and / d(rc, tc): composeRT's dr3/dr1, dr3/dt1, dr3/dr2,
-                # dr3/dt2, dt3/dr1, dt3/dt1, dt3/dr2, dt3/dt2
-                d_b = np.zeros((6, 6))
-                d_c = np.zeros((6, 6))
-                d_b[:3, :3], d_b[:3, 3:], d_c[:3, :3], d_c[:3, 3:] = d[0], d[1], d[2], d[3]
-                d_b[3:, :3], d_b[3:, 3:], d_c[3:, :3], d_c[3:, 3:] = d[4], d[5], d[6], d[7]
-            pts = self.board_points(x, self.point[sel])
-            _, d_int, d_r, d_t = project_with_jacobians(models[c], np.ravel(rv), np.ravel(tv), pts)
-            k = sel.size
-            d_pose = np.concatenate([d_r, d_t], axis=2).reshape(2 * k, 6)
-            blocks = [(np.arange(self.intr_off[c], self.intr_off[c + 1]), d_int.reshape(2 * k, -1)),
-                      (self.board_off + 6 * f + np.arange(6), d_pose @ d_b)]  # fmt: skip
+                rc = x[o : o + 3]
+                Rc = rotation_matrices(rc)[0]
+                Xc = X_ref[sel] @ Rc.T + x[o + 3 : o + 6]
+            _, d_int, _, A = project_with_jacobians(models[c], zero, zero, Xc)  # A = dq/dX_cam (k, 2, 3)
+            AR = A @ Rc  # dq/dX_ref (k, 2, 3)
+            fs = f[sel]
+            parts = [d_int]
             if c != self.ref:
-                blocks.append((self.ext_off[c] + np.arange(6), d_pose @ d_c))
+                dRc = rotation_derivatives(rc)[0].transpose(0, 2, 1).reshape(9, 3)
+                parts += [A @ (X_ref[sel] @ dRc.T).reshape(k, 3, 3), A]  # dq/dr_c, dq/dt_c
+            parts += [AR @ (dRb[fs] @ Xb[sel][:, :, None]).reshape(k, 3, 3), AR]  # dq/dr_b, dq/dt_b
             if self.basis is not None:
-                # dq/d(board z) = dq/d(p_cam) R_cam_board e_z, and dq/dp_cam = dq/dtvec
-                dz = d_t @ cv2.Rodrigues(np.ravel(rv))[0][:, 2]
-                Jw = (dz[:, :, None] * self.basis[self.point[sel]][:, None, :]).reshape(2 * k, 2)
-                blocks.append((self.warp_off + np.arange(2), Jw))
-            for cc, v in blocks:
-                keep = col[cc] >= 0
-                if not keep.any():
-                    continue
-                rows.append(np.repeat(rr, keep.sum()))
-                cols.append(np.tile(col[cc][keep], rr.size))
-                vals.append(v[:, keep].ravel())
-        return csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * self.cam.size, n_cols)
-        )
+                ez = np.einsum("nij,nj->ni", AR, Rb[fs, :, 2])  # dq/d(board z)
+                parts.append(ez[:, :, None] * self.basis[self.point[sel]][:, None, :])
+            vals.append(np.concatenate(parts, axis=2).ravel())  # (k, 2, columns of this camera)
+        perm, indices, indptr, n_cols = self._jacobian_structure(free)
+        return csr_matrix((np.concatenate(vals)[perm], indices, indptr), shape=(2 * self.cam.size, n_cols))
+
+    def _jacobian_structure(
+        self, free: NDArray[np.bool_] | None
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], int]:
+        """The CSR structure of :meth:`jacobian` for the ``free`` columns: the order that takes
+        its entries (per camera: its observations, x then y, the columns of its intrinsics,
+        extrinsics, then the frame's board pose and the warp) to CSR order, the column indices
+        and row pointers; computed once per set of observations and ``free``."""
+        key = b"" if free is None else np.asarray(free, bool).tobytes()
+        hit = self._jac_struct.get(key)
+        if hit is not None:
+            return hit
+        rows, cols = [], []
+        for c in range(self.C):
+            sel = self.by_cam[c]
+            k = sel.size
+            if k == 0:
+                continue
+            own = list(range(self.intr_off[c], self.intr_off[c + 1]))
+            if c != self.ref:
+                own += list(range(self.ext_off[c], self.ext_off[c] + 6))
+            per_obs = [np.broadcast_to(np.array(own, dtype=np.int64), (k, len(own))),
+                       self.board_off + 6 * self.frame[sel][:, None] + np.arange(6)]  # fmt: skip
+            if self.basis is not None:
+                per_obs.append(np.broadcast_to(self.warp_off + np.arange(2), (k, 2)))
+            cc = np.concatenate(per_obs, axis=1)  # (k, columns of this camera), increasing
+            nc = cc.shape[1]
+            rows.append(np.broadcast_to(np.stack([2 * sel, 2 * sel + 1], axis=1)[:, :, None], (k, 2, nc)).ravel())
+            cols.append(np.broadcast_to(cc[:, None, :], (k, 2, nc)).ravel())
+        r, cl = np.concatenate(rows), np.concatenate(cols)
+        colmap = np.arange(self.n) if free is None else np.where(free, np.cumsum(free) - 1, -1)
+        n_cols = self.n if free is None else int(np.sum(free))
+        kept = np.flatnonzero(colmap[cl] >= 0)
+        perm = kept[np.argsort(r[kept], kind="stable")]  # by row; columns already increase in a row
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(r[perm], minlength=2 * self.cam.size))])
+        out = (perm, colmap[cl[perm]].astype(np.int64), indptr.astype(np.int64), n_cols)
+        self._jac_struct[key] = out
+        return out
 
 
 def _stack_observations(
