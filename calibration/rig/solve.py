@@ -7,6 +7,7 @@ and [2] cited here are those of :mod:`camoptics.calibration.rig`).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 from collections.abc import Iterator, Sequence
 from typing import Any
@@ -470,7 +471,7 @@ def calibrate_rig(
                    stds[0]["baseline"], stds[1]["baseline"] if len(stds) > 1 else {})  # fmt: skip
 
 
-def _solve(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.bool_]) -> LMResult:
+def _solve(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.bool_], tol: float = 1e-10) -> LMResult:
     """Levenberg-Marquardt over the free entries of ``x`` (updated in place to the solution)."""
 
     def fun(xf: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -483,9 +484,44 @@ def _solve(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.bool_]) -> L
         xx[free] = xf
         return prob.jacobian(xx, free)
 
-    res = levenberg_marquardt(fun, jac, x[free], ftol=1e-10, xtol=1e-10)
+    res = levenberg_marquardt(fun, jac, x[free], ftol=tol, xtol=tol)
     x[free] = res.x
     return res
+
+
+def solve_single(
+    model: CameraModel,
+    object_points: Sequence[NDArray[np.float64]],
+    image_points: Sequence[NDArray[np.float64]],
+    rvecs: Sequence[NDArray[np.float64]],
+    tvecs: Sequence[NDArray[np.float64]],
+    held: set[str] | frozenset[str] = frozenset(),
+) -> tuple[CameraModel, list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """One camera's intrinsics and board poses refined from a start, by the rig's
+    Levenberg-Marquardt on its analytic Jacobian (a rig of one camera; the parameters named in
+    ``held`` stay at their start). For the quick single-camera initialisation
+    (:func:`camoptics.calibration.rig.init.init_camera`)."""
+    n = object_points[0].shape[0]
+    if any(o.shape[0] != n for o in object_points):  # one board array per view: stack them
+        P = np.concatenate(object_points)
+        starts = np.cumsum([0] + [o.shape[0] for o in object_points])
+        pi = np.concatenate([np.arange(a, b) for a, b in itertools.pairwise(starts)])
+    else:
+        P = np.concatenate(object_points)
+        pi = np.arange(P.shape[0])
+    fi = np.concatenate([np.full(o.shape[0], f) for f, o in enumerate(object_points)])
+    keys = [str(f) for f in range(len(object_points))]
+    prob = _Problem([model], 0, keys, P, np.zeros(fi.size, np.int64), fi.astype(np.int64), pi.astype(np.int64),
+                    np.concatenate(image_points))  # fmt: skip
+    x = prob.pack([model], [np.eye(4)], [transform_from_rvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)])
+    free = np.ones(prob.n, dtype=bool)
+    free[: prob.intr_off[1]] = [name not in held for name in model.param_names]
+    with _single_threaded_blas():  # a start for the joint solve: 1e-6 relative is enough
+        res = _solve(prob, x, free, tol=1e-6)
+    if not res.converged and not np.all(np.isfinite(res.fun)):
+        raise ValueError("the single-camera solve did not converge")
+    b = x[prob.board_off : prob.warp_off].reshape(prob.F, 6)
+    return prob.unpack_models(x)[0], list(b[:, :3]), list(b[:, 3:])
 
 
 def _embed(cov_free: NDArray[np.float64], fidx: NDArray[np.int64], n: int) -> NDArray[np.float64]:
