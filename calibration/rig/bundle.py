@@ -6,8 +6,9 @@ The solver is Levenberg-Marquardt as Madsen et al. give it [1]_, on the sparse s
 bundle adjustment [2]_; the covariance is the cluster-robust sandwich of Liang and Zeger [3]_.
 The rig problem is small in parameters (9-15 intrinsics a camera, 6 a camera pose, 6 a board
 pose: a few hundred) and large in residuals (thousands), with a sparse Jacobian. The normal
-matrix ``J^T J`` is therefore formed from the sparse ``J`` and solved densely: each iteration costs
-one analytic Jacobian and a Cholesky factorisation of a few-hundred-square matrix.
+matrix ``J^T J`` is therefore formed (by one dense product up to :data:`DENSE_NORMAL_MAX` Jacobian
+entries, by sparse products beyond) and solved densely: each iteration costs one analytic
+Jacobian and a Cholesky factorisation of a few-hundred-square matrix.
 :func:`scipy.optimize.least_squares` with ``jac_sparsity`` spent most of its time in finite
 differences and in LSMR's inner iterations (measured on the 3-camera benchmark rig: 2.9 of its
 3.7 s in LSMR, 0.8 s in finite differences).
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LMResult", "levenberg_marquardt", "solution_covariance"]
+__all__ = ["DENSE_NORMAL_MAX", "LMResult", "levenberg_marquardt", "normal_equations", "solution_covariance"]
 
 
 @dataclass(frozen=True)
@@ -89,9 +90,7 @@ def levenberg_marquardt(
     while it < max_iterations:
         it += 1
         J = jac(x)
-        A = J.T @ J
-        A = A.toarray() if hasattr(A, "toarray") else np.asarray(A)
-        g = np.asarray(J.T @ r).ravel()
+        A, g = normal_equations(J, r)
         d = np.maximum(np.diag(A).copy(), 1e-300)
         if mu is None:
             # nearly Gauss-Newton first: the rig's initialisation is close, and a damping of
@@ -133,6 +132,24 @@ def levenberg_marquardt(
     return LMResult(x, r, jac(x) if converged else J, it, converged)
 
 
+#: Largest Jacobian (rows x columns) whose normal matrix is formed densely: below it one BLAS
+#: product beats scipy's sparse ``J^T J`` (measured, one thread: 0.12 against 0.86 ms for the
+#: 648 x 44 single-camera fisheye problem of the rendered rig sample, 1.5 against 6.4 ms for its
+#: 2916 x 92 joint problem; even at 9720 x 218, 30 frames of three cameras).
+DENSE_NORMAL_MAX = 2_000_000
+
+
+def normal_equations(J: Any, r: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``J^T J`` (dense) and ``J^T r`` of a sparse or dense Jacobian: densely below
+    :data:`DENSE_NORMAL_MAX` entries, else by sparse products."""
+    if hasattr(J, "toarray") and J.shape[0] * J.shape[1] <= DENSE_NORMAL_MAX:
+        J = J.toarray()
+    if hasattr(J, "toarray"):
+        return np.asarray((J.T @ J).toarray()), np.asarray(J.T @ r).ravel()
+    J = np.asarray(J)
+    return J.T @ J, J.T @ r
+
+
 def solution_covariance(
     J: Any, r: NDArray[np.float64], clusters: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
@@ -162,8 +179,7 @@ def solution_covariance(
         Per-residual noise, ``sqrt(|r|^2 / (m - n))``.
     """
     m, n = J.shape
-    A = J.T @ J
-    A = A.toarray() if hasattr(A, "toarray") else np.asarray(A)
+    A, _ = normal_equations(J, r)
     try:
         inv = np.linalg.inv(A)
     except np.linalg.LinAlgError:

@@ -49,10 +49,47 @@ def rotation_matrices(rvecs: ArrayLike) -> NDArray[np.float64]:
 
 
 def rotation_vectors(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rodrigues vectors, shape (N, 3), of rotation matrices, shape (N, 3, 3) or (3, 3)."""
-    from scipy.spatial.transform import Rotation
+    """Rodrigues vectors, shape (N, 3), of rotation matrices, shape (N, 3, 3) or (3, 3).
 
-    return Rotation.from_matrix(np.asarray(R).reshape(-1, 3, 3)).as_rotvec()
+    Through the unit quaternion (Shepperd's branch on the largest of the trace and the diagonal,
+    S. W. Shepperd, "Quaternion from rotation matrix", J. Guidance and Control 1(3), 1978, as
+    scipy's ``Rotation.from_matrix``), ``v = 2 atan2(|q_v|, q_w) q_v / |q_v|``, in scalar maths per
+    matrix: 10 us where scipy took 0.3-0.6 ms a call with its orthogonality checks (30 ms of the
+    rig solve of the rendered sample); ``cv2.Rodrigues`` is faster still but loses digits below
+    1e-6 rad, where the uncertainty's finite differences work.
+    """
+    M = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    out = np.empty((M.shape[0], 3))
+    for i, m in enumerate(M.tolist()):
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+        tr = m00 + m11 + m22
+        big = max(tr, m00, m11, m22)
+        if big == tr:
+            w = 0.5 * math.sqrt(max(0.0, 1.0 + tr))
+            f = 0.25 / w
+            x, y, z = (m21 - m12) * f, (m02 - m20) * f, (m10 - m01) * f
+        elif big == m00:
+            x = 0.5 * math.sqrt(max(0.0, 1.0 + 2.0 * m00 - tr))
+            f = 0.25 / x
+            w, y, z = (m21 - m12) * f, (m01 + m10) * f, (m02 + m20) * f
+        elif big == m11:
+            y = 0.5 * math.sqrt(max(0.0, 1.0 + 2.0 * m11 - tr))
+            f = 0.25 / y
+            w, x, z = (m02 - m20) * f, (m01 + m10) * f, (m12 + m21) * f
+        else:
+            z = 0.5 * math.sqrt(max(0.0, 1.0 + 2.0 * m22 - tr))
+            f = 0.25 / z
+            w, x, y = (m10 - m01) * f, (m02 + m20) * f, (m12 + m21) * f
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        n = math.sqrt(x * x + y * y + z * z)
+        if n < 1e-3 * w:  # 2 atan(n / w) / n by its series (relative error < 1e-18)
+            t2 = (n / w) ** 2
+            scale = 2.0 / w * (1.0 - t2 / 3.0 + t2 * t2 / 5.0)
+        else:
+            scale = 2.0 * math.atan2(n, w) / n
+        out[i] = (x * scale, y * scale, z * scale)
+    return out
 
 
 def rotation_derivatives(rvecs: ArrayLike) -> NDArray[np.float64]:
