@@ -197,7 +197,8 @@ def _fisheye_init(
     """A Kannala-Brandt fisheye from board views: the equidistant focal length (``r = f theta``,
     principal point at the image centre) that best explains the views, each posed by
     ``cv2.solvePnP``'s IPPE on the rays mapped to the pinhole plane (a search over ``f``:
-    13 values from 0.4 to 4 times ``min(w, h) / pi``, then golden section), refined with every
+    13 values from 0.4 to 4 times ``min(w, h) / pi``, then the vertex of the parabola through the
+    best three in ``log f``), refined with every
     intrinsic but ``held`` by the rig's Levenberg-Marquardt on these views
     (:func:`camoptics.calibration.rig.solve.solve_single`); the search poses the first 4 views at
     each ``f``, the last every view. ``cv2.fisheye.calibrate`` took
@@ -233,24 +234,17 @@ def _fisheye_init(
 
     f0 = min(w, h) / math.pi
     grid = f0 * np.geomspace(0.4, 4.0, 13)
-    costs = [posed(float(f))[0] for f in grid]
+    costs = np.array([posed(float(f))[0] for f in grid])
     j = int(np.argmin(costs))
     if not math.isfinite(costs[j]):
         return None
-    lo, hi = math.log(grid[max(j - 1, 0)]), math.log(grid[min(j + 1, grid.size - 1)])
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-    fa, fb = posed(math.exp(a))[0], posed(math.exp(b))[0]
-    for _ in range(8):
-        if fa < fb:
-            hi, b, fb = b, a, fa
-            a = hi - g * (hi - lo)
-            fa = posed(math.exp(a))[0]
-        else:
-            lo, a, fa = a, b, fb
-            b = lo + g * (hi - lo)
-            fb = posed(math.exp(b))[0]
-    f = math.exp(0.5 * (lo + hi))
+    f = float(grid[j])
+    if 0 < j < grid.size - 1 and np.all(np.isfinite(costs[j - 1 : j + 2])):
+        # the vertex of the parabola through the three best in log f (within the bracket)
+        y0, y1, y2 = costs[j - 1 : j + 2]
+        den = y0 - 2.0 * y1 + y2
+        step = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+        f = float(grid[j] * (grid[1] / grid[0]) ** float(np.clip(step, -1.0, 1.0)))
     ss, rvs, tvs = posed(f, len(obj))
     if not math.isfinite(ss):
         return None

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from camoptics.calibration import distortion as _dist
 from camoptics.calibration.models import CameraModel
-from camoptics.calibration.rig.bundle import LMResult, levenberg_marquardt, solution_covariance
+from camoptics.calibration.rig.bundle import DENSE_NORMAL_MAX, LMResult, levenberg_marquardt, solution_covariance
 from camoptics.calibration.rig.init import camera_spanning_tree, init_camera
 from camoptics.calibration.rig.model import RigCalibration, RigCamera
 from camoptics.calibration.rig.observations import CameraObservations, natural_key
@@ -79,7 +79,7 @@ class _Problem:
     ) -> None:
         self.cam, self.frame, self.point, self.obs = cam_idx, frame_idx, point_idx, observed
         self.by_cam = [np.flatnonzero(cam_idx == c) for c in range(self.C)]
-        self._jac_struct: dict[bytes, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], int]] = {}
+        self._jac_struct: dict[bytes, tuple[Any, ...]] = {}
 
     def pack(
         self,
@@ -157,8 +157,9 @@ class _Problem:
         return np.nan_to_num(r, nan=1e4, posinf=1e4, neginf=-1e4)
 
     def jacobian(self, x: NDArray[np.float64], free: NDArray[np.bool_] | None = None) -> Any:
-        """Analytic Jacobian of :meth:`residuals` (sparse CSR, ``(2 m, n)``, rows x/y interleaved;
-        only the ``free`` columns when given).
+        """Analytic Jacobian of :meth:`residuals` (``(2 m, n)``, rows x/y interleaved; only the
+        ``free`` columns when given): a dense array up to
+        :data:`camoptics.calibration.rig.bundle.DENSE_NORMAL_MAX` entries, else sparse CSR.
 
         One projection with derivatives per camera, of all its observations at once
         (:func:`camoptics.calibration.uncertainty.project_with_jacobians` at the identity pose, so
@@ -198,7 +199,7 @@ class _Problem:
                 Rc = rotation_matrices(rc)[0]
                 Xc = X_ref[sel] @ Rc.T + x[o + 3 : o + 6]
             _, d_int, _, A = project_with_jacobians(models[c], zero, zero, Xc)  # A = dq/dX_cam (k, 2, 3)
-            AR = A @ Rc  # dq/dX_ref (k, 2, 3)
+            AR = (A.reshape(-1, 3) @ Rc).reshape(k, 2, 3)  # dq/dX_ref (one BLAS call, not k small ones)
             fs = f[sel]
             parts = [d_int]
             if c != self.ref:
@@ -209,16 +210,20 @@ class _Problem:
                 ez = np.einsum("nij,nj->ni", AR, Rb[fs, :, 2])  # dq/d(board z)
                 parts.append(ez[:, :, None] * self.basis[self.point[sel]][:, None, :])
             vals.append(np.concatenate(parts, axis=2).ravel())  # (k, 2, columns of this camera)
-        perm, indices, indptr, n_cols = self._jacobian_structure(free)
-        return csr_matrix((np.concatenate(vals)[perm], indices, indptr), shape=(2 * self.cam.size, n_cols))
+        perm, indices, indptr, n_cols, flat = self._jacobian_structure(free)
+        data = np.concatenate(vals)[perm]
+        if 2 * self.cam.size * n_cols <= DENSE_NORMAL_MAX:  # small: dense (what the LM forms anyway)
+            J = np.zeros((2 * self.cam.size, n_cols))
+            J.ravel()[flat] = data
+            return J
+        return csr_matrix((data, indices, indptr), shape=(2 * self.cam.size, n_cols))
 
-    def _jacobian_structure(
-        self, free: NDArray[np.bool_] | None
-    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], int]:
-        """The CSR structure of :meth:`jacobian` for the ``free`` columns: the order that takes
-        its entries (per camera: its observations, x then y, the columns of its intrinsics,
-        extrinsics, then the frame's board pose and the warp) to CSR order, the column indices
-        and row pointers; computed once per set of observations and ``free``."""
+    def _jacobian_structure(self, free: NDArray[np.bool_] | None) -> tuple[Any, ...]:
+        """The structure of :meth:`jacobian` for the ``free`` columns: the order that takes its
+        entries (per camera: its observations, x then y, the columns of its intrinsics,
+        extrinsics, then the frame's board pose and the warp) to CSR order, the column indices,
+        row pointers, column count and the flat indices of the entries in the dense array;
+        computed once per set of observations and ``free``."""
         key = b"" if free is None else np.asarray(free, bool).tobytes()
         hit = self._jac_struct.get(key)
         if hit is not None:
@@ -246,7 +251,8 @@ class _Problem:
         kept = np.flatnonzero(colmap[cl] >= 0)
         perm = kept[np.argsort(r[kept], kind="stable")]  # by row; columns already increase in a row
         indptr = np.concatenate([[0], np.cumsum(np.bincount(r[perm], minlength=2 * self.cam.size))])
-        out = (perm, colmap[cl[perm]].astype(np.int64), indptr.astype(np.int64), n_cols)
+        indices = colmap[cl[perm]].astype(np.int64)
+        out = (perm, indices, indptr.astype(np.int64), n_cols, r[perm] * n_cols + indices)
         self._jac_struct[key] = out
         return out
 
@@ -625,16 +631,24 @@ def _centre(prob: _Problem, x: NDArray[np.float64], c: int) -> NDArray[np.float6
     return -T[:3, :3].T @ T[:3, 3]
 
 
+_BLAS_CONTROLLER: list[Any] = []  # one threadpoolctl.ThreadpoolController, made on first use
+
+
 @contextlib.contextmanager
 def _single_threaded_blas() -> Iterator[None]:
     """One BLAS thread for the solve: lsmr's many small dot products are ~20x slower with
-    OpenBLAS threads spinning on a loaded machine (measured: 58 s vs 2.4 s, 40-frame rig)."""
+    OpenBLAS threads spinning on a loaded machine (measured: 58 s vs 2.4 s, 40-frame rig).
+
+    The controller is made once: ``threadpool_limits`` scans the loaded libraries at every call
+    (3 ms; five calls a rig solve)."""
     try:
-        from threadpoolctl import threadpool_limits
+        from threadpoolctl import ThreadpoolController
     except ImportError:  # optional: without it the solve is only slower
         yield
         return
-    with threadpool_limits(limits=1, user_api="blas"):
+    if not _BLAS_CONTROLLER:
+        _BLAS_CONTROLLER.append(ThreadpoolController())
+    with _BLAS_CONTROLLER[0].limit(limits=1, user_api="blas"):
         yield
 
 
