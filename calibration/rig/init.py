@@ -143,10 +143,12 @@ def _quick_init(obs: CameraObservations, object_points: NDArray[np.float64]) -> 
                 return None
             model, rv, tv = solved
         else:
-            flags = 0
+            # LU instead of SVD in OpenCV's LM steps and a loose stop (a start for the joint
+            # solve): 9 ms instead of 15 for 6 views, the same focal length to 3e-9 px
+            flags = cv2.CALIB_USE_LU
             for name in MODEL_FLAGS[obs.lens_model]:
                 flags |= getattr(cv2, name)
-            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-9)
+            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-6)
             _, K, D, rvs, tvs = cv2.calibrateCamera(
                 [o.astype(np.float32) for o in obj], [i.astype(np.float32) for i in img], obs.image_size,
                 np.eye(3), np.zeros(5), flags=flags, criteria=crit,

@@ -751,22 +751,23 @@ def _result(
 def _baseline_std(
     prob: _Problem, x: NDArray[np.float64], cov: NDArray[np.float64], a: int, b: int
 ) -> float:
-    """1-sigma of ``|C_a - C_b|`` by first-order propagation over both cameras' extrinsics."""
-    idx = [i for c in (a, b) if c != prob.ref for i in range(prob.ext_off[c], prob.ext_off[c] + 6)]
+    """1-sigma of ``|C_a - C_b|`` by first-order propagation over both cameras' extrinsics:
+    ``C = -R^T t``, ``dC/dt = -R^T``, ``dC/dr_k = -(dR/dr_k)^T t``
+    (:func:`camoptics.calibration.rig.transforms.rotation_derivatives`)."""
+    idx: list[int] = []
+    grads: list[NDArray[np.float64]] = []
+    d = _centre(prob, x, a) - _centre(prob, x, b)
+    u = d / max(float(np.linalg.norm(d)), 1e-300)
+    for c, sign in ((a, 1.0), (b, -1.0)):
+        if c == prob.ref:
+            continue
+        o = prob.ext_off[c]
+        R = rotation_matrices(x[o : o + 3])[0]
+        dR = rotation_derivatives(x[o : o + 3])[0]  # (3, 3, k)
+        dC = np.concatenate([-np.einsum("jik,j->ik", dR, x[o + 3 : o + 6]), -R.T], axis=1)  # (3, 6)
+        idx += list(range(o, o + 6))
+        grads.append(sign * (u @ dC))
     if not idx:
         return 0.0
-
-    def base(v: NDArray[np.float64]) -> float:
-        xx = x.copy()
-        xx[idx] = v
-        Ca = -prob.cam_pose(xx, a)[:3, :3].T @ prob.cam_pose(xx, a)[:3, 3]
-        Cb = -prob.cam_pose(xx, b)[:3, :3].T @ prob.cam_pose(xx, b)[:3, 3]
-        return float(np.linalg.norm(Ca - Cb))
-
-    v0 = x[idx]
-    g = np.zeros(len(idx))
-    for j in range(len(idx)):
-        e = np.zeros(len(idx))
-        e[j] = 1e-7
-        g[j] = (base(v0 + e) - base(v0 - e)) / 2e-7
+    g = np.concatenate(grads)
     return float(math.sqrt(max(0.0, float(g @ cov[np.ix_(idx, idx)] @ g))))
