@@ -18,13 +18,28 @@ initialisation on at most 8 views per camera chosen to cover the same image cell
 is the three single-camera initialisations (about two thirds) and the Jacobians (per view, one
 ``cv2.projectPoints`` with derivatives and one ``cv2.composeRT``).
 
-The rendered rig_sample (cProfile, 2026-12-17, 0.76 s in all): the three single-camera
-initialisations 0.42 s (``cv2.fisheye.calibrate`` 0.15 s; the valid-region (fold) checks of the
-two pinhole models 0.13 s, the distortion map evaluated on a dense grid of field angles), the
-joint Levenberg-Marquardt 0.18 s (its four Jacobians 0.13 s), the parameter uncertainties
-0.08 s. ``cv2.calibrateMultiview`` stops there after its own initialisations (an assertion, the
-row says so) in 0.3 s, so it is timed doing less; 2x it would need the initialisation without
-the fold checks and one Jacobian per step at most, not done.
+The rendered rig_sample (cProfile, 2026-12-17, 0.76 s in all, before issue 21's second pass):
+the three single-camera initialisations 0.42 s (``cv2.fisheye.calibrate`` 0.15 s; the valid-region
+(fold) checks of the two pinhole models 0.13 s, the distortion map evaluated on a dense grid of
+field angles), the joint Levenberg-Marquardt 0.18 s (its four Jacobians 0.13 s), the parameter
+uncertainties 0.08 s. ``cv2.calibrateMultiview`` stops there after its own initialisations (an
+assertion, the row says so), so it is timed doing less. Paired ratio then 0.58x (0.38-0.73).
+
+Second pass (issue 21b): the single-camera initialisation is OpenCV's plain ``calibrateCamera``
+on the chosen views (LU, a 1e-6 stop) for the pinholes and an equidistant focal-length search
+(IPPE poses) refined by the rig's own Levenberg-Marquardt for the fisheye, with a fold check
+searched only over the observed field; the full regularised single-camera solve
+(``camoptics.calibration.rig.init.full_init``) is the fallback when that start fails or folds, and
+both starts give the same joint solution (``T_cam_ref`` to 1e-9). The Jacobian is one
+projection with derivatives per camera chained to the poses in numpy (dense below 2e6 entries),
+rotations in scalar maths, one cached threadpoolctl controller, the baseline sigma's gradient
+analytic. Where the time goes now (per-function timers, rendered sample, ~0.2 s on the loaded
+machine): the initialisations ~45 % (the two ``calibrateCamera`` ~10 %, the fisheye start ~15 %,
+the fold checks ~10 %, the PnP of the views not in the start ~7 %), the joint solve's four
+Jacobians and normal matrices ~35 %, uncertainty and result ~10 %. Paired ratio 1.44x
+(1.31-1.62); the 3-camera row 6.7x (5.2-11.6). 2x on the sample would need the normal matrix
+from the block structure (per camera and per frame) instead of a dense ``J^T J`` and a cheaper
+fold test at the observed rays: not done.
 """
 
 from __future__ import annotations
