@@ -14,8 +14,11 @@ output against ``(raw - black) / (white - black)`` at the CFA sites (:func:`camo
 (:func:`camoptics.core.batch.run_batch`); the ratio against one process on one thread is the
 scaling, the ratio against one process with its threads what ``--workers 2`` gains.
 
-Run: ``python -m benchmarks.bench_raw`` (``--quick`` for one repeat on the two small files).
-Each time is the best of as many runs as fill about half a second (at least 3).
+Run: ``python -m benchmarks.bench_raw`` (``--quick`` for 3 pairs on the two small files).
+Every row runs ours and the baseline interleaved (:func:`benchmarks.common.paired`: as many
+pairs as fill about a second, 5-40; 3 for the batch rows) and gives the median ratio with its
+spread; single best-of timings on the loaded machine (load 5-8 on 2 cores) swung the batch
+rows from 0.8x to 1.6x.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import print_rows, row, timed
+from benchmarks.common import paired, paired_row, print_rows, row, timed
 
 SHARED = Path(os.environ.get("CAMOPTICS_SHARED_DATA",
                              Path(__file__).resolve().parents[1].parent / "shared" / "data")) / "raw"
@@ -116,11 +119,18 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         return _run(quick)
 
 
+def _pairs(fn: Any, quick: bool) -> int:
+    """Pairs for a row: enough that ours and the baseline together fill about a second (5-40)."""
+    if quick:
+        return 3
+    t_once, _ = timed(fn, 1)
+    return max(5, min(40, math.ceil(0.5 / max(t_once, 1e-4))))
+
+
 def _run(quick: bool) -> list[dict[str, Any]]:
     from camoptics.core.batch import run_batch
 
     rows: list[dict[str, Any]] = []
-    repeat = 1 if quick else 3
     names = ["colorchart.dng", "RAW_KODAK_DC50.KDC"] if quick else list(FILES)
     avail = {n: str(FILES[n]) for n in names if FILES[n].is_file()}
     if not avail:
@@ -128,50 +138,54 @@ def _run(quick: bool) -> list[dict[str, Any]]:
         return rows
     for name, path in avail.items():
         _ours(path, "half")  # warm the imports and the file cache
-        if not quick:  # best of enough runs to span about 0.5 s: a 6 ms decode needs ~80
-            t_once, _ = timed(lambda p=path: _rawpy(p, half=True), 1)
-            repeat = max(3, min(100, math.ceil(0.5 / max(t_once, 1e-4))))
-        t_o, img_o = timed(lambda p=path: _ours(p, "half"), repeat)
-        t_b, img_b = timed(lambda p=path: _rawpy(p, half=True), repeat)
+        n = _pairs(lambda p=path: _rawpy(p, half=True), quick)
+        pr = paired(lambda p=path: _ours(p, "half"), lambda p=path: _rawpy(p, half=True), pairs=n)
         decoder = _decoder(path)
-        rows.append(row("raw decode", f"{name} half-size, {decoder}", t_o, "rawpy half_size linear", t_b,
-                        _slope(path, img_o, "half"), _slope(path, img_b, "half")))
+        rows.append(paired_row("raw decode", f"{name} half-size, {decoder}", pr, "rawpy half_size linear",
+                               _slope(path, pr.ours_result, "half"), _slope(path, pr.baseline_result, "half")))
         if "RADC" in decoder:
             from camoptics.radiometry.kdc import read_kdc_mosaic
 
-            t_m, _ = timed(lambda p=path: read_kdc_mosaic(p), repeat)
-            t_u, _ = timed(lambda p=path: _unpack(p), repeat)
-            rows.append(row("raw decode", f"{name} mosaic only, {decoder} + TIFF tags", t_m,
-                            "rawpy imread + raw_image (LibRaw unpack)", t_u, "bit for bit equal", ""))
+            pm = paired(lambda p=path: read_kdc_mosaic(p), lambda p=path: _unpack(p), pairs=n)
+            rows.append(paired_row("raw decode", f"{name} mosaic only, {decoder} + TIFF tags", pm,
+                                   "rawpy imread + raw_image (LibRaw unpack)", "bit for bit equal", ""))
         if "LibRaw" in decoder:
             # Both start with LibRaw's unpack; what is left is the work each does on the mosaic.
-            t_u, _ = timed(lambda p=path: _unpack(p), repeat)
-            rows.append(row("raw decode", f"{name} half-size minus unpack ({t_u:.3g} s)", max(t_o - t_u, 1e-4),
-                            "rawpy half_size minus unpack", max(t_b - t_u, 1e-4),
-                            f"LibRaw's unpack is {100 * t_u / t_b:.0f} % of the baseline", ""))
+            t_u, _ = timed(lambda p=path: _unpack(p), n)
+            rows.append(row("raw decode", f"{name} half-size minus unpack ({t_u:.3g} s)", max(pr.ours_s - t_u, 1e-4),
+                            "rawpy half_size minus unpack", max(pr.baseline_s - t_u, 1e-4),
+                            f"LibRaw's unpack is {100 * t_u / pr.baseline_s:.0f} % of the baseline", ""))
         for method, algo, label in (("bilinear", None, "rawpy linear recipe (AHD)"),
                                     ("bilinear", "LINEAR", "rawpy linear recipe, LINEAR"),
                                     ("ea", None, "rawpy linear recipe (AHD)")):
-            t_o, img_o = timed(lambda p=path, m=method: _ours(p, m), repeat)
-            t_b, img_b = timed(lambda p=path, a=algo: _rawpy(p, algo=a), repeat)
-            rows.append(row("raw decode", f"{name} {method} (OpenCV)", t_o, label, t_b,
-                            _slope(path, img_o, method), _slope(path, img_b, "ahd")))
+            n = _pairs(lambda p=path, a=algo: _rawpy(p, algo=a), quick)
+            pd = paired(lambda p=path, m=method: _ours(p, m), lambda p=path, a=algo: _rawpy(p, algo=a), pairs=n)
+            rows.append(paired_row("raw decode", f"{name} {method} (OpenCV)", pd, label,
+                                   _slope(path, pd.ours_result, method), _slope(path, pd.baseline_result, "ahd")))
     # batch: full-size decodes (heavy enough that process start-up does not dominate)
     batch_file = avail.get("Blackmagic.dng") or avail.get("colorchart.dng") or next(iter(avail.values()))
     items = [batch_file] * (8 if quick else 6)
     name = Path(batch_file).name
     run_batch(_ours_bilinear_shape, items[:2], workers=2, progress=False)  # warm up
-    t1, _ = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False), 3)
-    t1s, _ = timed(lambda: _one_thread(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False)), 3)
-    t2, res = timed(lambda: run_batch(_ours_bilinear_shape, items, workers=2, progress=False), 3)
-    assert all(r.ok for r in res)
-    rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2, "ours, 1 process, 1 thread", t1s,
-                    "speed-up = scaling with 2 workers", ""))
-    rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2,
-                    "ours, 1 process (2 threads decode the JPEG tiles, OpenCV's pool)", t1, "", ""))
-    tb2, _ = timed(lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False), 3)
-    rows.append(row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", t2,
-                    "rawpy linear recipe LINEAR, 2 workers", tb2, "", ""))
+    n = 2 if quick else 3
+
+    def two() -> Any:
+        res = run_batch(_ours_bilinear_shape, items, workers=2, progress=False)
+        assert all(r.ok for r in res)
+        return res
+
+    def one() -> Any:
+        return run_batch(_ours_bilinear_shape, items, workers=1, progress=False)
+
+    p1s = paired(two, lambda: _one_thread(one), pairs=n, warmup=False)
+    rows.append(paired_row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", p1s,
+                           "ours, 1 process, 1 thread", "speed-up = scaling with 2 workers", ""))
+    p1 = paired(two, one, pairs=n, warmup=False)
+    rows.append(paired_row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", p1,
+                           "ours, 1 process (2 threads decode the JPEG tiles, OpenCV's pool)", "", ""))
+    pb = paired(two, lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False), pairs=n, warmup=False)
+    rows.append(paired_row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", pb,
+                           "rawpy linear recipe LINEAR, 2 workers", "", ""))
     return rows
 
 

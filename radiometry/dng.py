@@ -276,7 +276,10 @@ def read_dng_mosaic(path: str | os.PathLike[str], *, threads: int = 1, opcodes: 
             # 593653 would otherwise allocate 2.6 GB here)
             check_pixels(page.imagewidth, page.imagelength, f"{p}: raw image")
             tags = merged_tags((page, tif.pages[0]))
-            data = page.asarray(maxworkers=max(1, int(threads)))
+            # one segment (an uncompressed strip, the colorchart sample): no thread pool, whose
+            # start-up tifffile pays even then (3 ms of a 40 ms half-size decode, cProfile)
+            workers = 1 if len(page.dataoffsets) <= 1 else max(1, int(threads))
+            data = page.asarray(maxworkers=workers)
             compression = int(page.compression)
     except PixelLimitError:
         raise

@@ -864,14 +864,25 @@ def _scale_planes(
 def _half_cfa(
     vis: NDArray[Any], info: RawInfo, dark: NDArray[np.float32] | None, saturation: float
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    """Half-size straight from the raw slots: R, mean of the two G, B per quad (vectorised)."""
+    """Half-size straight from the raw slots: R, mean of the two G, B per quad (vectorised).
+
+    Each channel is built in its own contiguous plane and the three are interleaved once
+    (``cv2.merge``); the saturation test compares the raw integers with the integer threshold
+    ``ceil(black + saturation (white - black))`` (the same test for integer raw values). Before
+    issue 21b every slot was added into the interleaved output in place and compared as floats:
+    3 of the 5 ms of the 1182 x 1888 colorchart.dng went there.
+    """
+    import cv2
+
     black, inv = _slot_levels(info)
     h2, w2 = vis.shape[0] // 2, vis.shape[1] // 2
-    img = np.zeros((h2, w2, 3), dtype=np.float32)
-    sat = np.zeros((h2, w2), dtype=bool)
-    tmp = np.empty((h2, w2), dtype=np.float32)
     chan = _rgb_index(info)[np.asarray(info.pattern_indices)]
     counts = np.bincount(chan.ravel(), minlength=3).astype(np.float32)
+    planes: list[NDArray[np.float32] | None] = [None, None, None]
+    sat = np.zeros((h2, w2), dtype=bool)
+    hit = np.empty((h2, w2), dtype=bool)
+    tmp = np.empty((h2, w2), dtype=np.float32)
+    integer = vis.dtype.kind == "u"
     for i, j, v in _slots(vis):
         v = v[:h2, :w2]
         c = int(chan[i, j])
@@ -881,10 +892,26 @@ def _half_cfa(
             out=tmp,
             dtype=np.float32,
         )
-        tmp *= inv[i, j] / counts[c]
-        img[..., c] += tmp
-        sat |= v >= black[i, j] + saturation / inv[i, j]
-    return img, sat
+        scale = inv[i, j] / counts[c]
+        acc = planes[c]
+        if acc is None:
+            planes[c] = tmp * scale
+        else:
+            tmp *= scale
+            acc += tmp
+        thr = black[i, j] + saturation / inv[i, j]
+        if integer:
+            t = math.ceil(float(thr))
+            if t > np.iinfo(vis.dtype).max:
+                continue
+            np.greater_equal(v, max(t, 0), out=hit)
+        else:
+            np.greater_equal(v, thr, out=hit)
+        sat |= hit
+    for c in range(3):
+        if planes[c] is None:  # a pattern without this colour: zeros, as before
+            planes[c] = np.zeros((h2, w2), dtype=np.float32)
+    return np.asarray(cv2.merge(planes)).reshape(h2, w2, 3), sat
 
 
 def load_dark(paths: ArrayLike | str | os.PathLike[str] | list[Any]) -> NDArray[np.float32]:
