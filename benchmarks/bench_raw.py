@@ -14,7 +14,28 @@ output against ``(raw - black) / (white - black)`` at the CFA sites (:func:`camo
 (:func:`camoptics.core.batch.run_batch`); the ratio against one process on one thread is the
 scaling, the ratio against one process with its threads what ``--workers 2`` gains.
 
-Run: ``python -m benchmarks.bench_raw`` (``--quick`` for 3 pairs on the two small files).
+Where the time goes (issue 21b, cProfile and per-function timers): the colorchart.dng half-size
+decode (1182 x 1888, 14-bit packed, one uncompressed strip) was ~45 ms paired against rawpy's
+~95 ms on the loaded machine (2.2x, spread 1.35-3.7; the 0.85x of the table was one best-of
+timing): tifffile's unpacking of the 14-bit samples ~20 ms (imagecodecs' ``packints_decode``
+14 ms of it; a numpy unpack by 7-byte groups was slower, 20 ms), the TIFF parse and tags ~7 ms,
+the ActiveArea crop copy ~2 ms, and the half-size binning 14 ms, 3 ms more than needed from
+adding each slot into the interleaved RGB array in place; tifffile also started a thread pool for
+the single strip (3 ms). Now the binning builds contiguous planes and interleaves once
+(bit-identical, 8 against 14 ms), and a single-segment page is read without a pool: paired
+3.4x (2.1-5.9).
+
+The batch rows: on this machine the scheduler groups processes by session (``autogroup``), so
+while other sessions keep both cores busy a 2-worker batch gets the same CPU share as one
+process: measured 2.28 CPU-s in 4.27 s for 2 workers against 2.11 CPU-s in 4.32 s for one
+process on one thread (0.53 and 0.49 of a core), the ratio 0.99 (0.94-1.09). No worker-side
+change can show scaling then; the CPU columns say so. The workers spend 10-20 % more CPU than
+one process (their first decodes; ``gc.freeze`` before the fork changed nothing); one OpenCV /
+BLAS thread per worker, set in the pool's initializer, deadlocked the second batch after a
+threaded in-process run (futex wait in the forked worker) and gained nothing: not kept.
+
+Run: ``python -m benchmarks.bench_raw`` (``--quick`` for 3 pairs on the two small files;
+``--batch`` for the batch rows only).
 Every row runs ours and the baseline interleaved (:func:`benchmarks.common.paired`: as many
 pairs as fill about a second, 5-40; 3 for the batch rows) and gives the median ratio with its
 spread; single best-of timings on the loaded machine (load 5-8 on 2 cores) swung the batch
@@ -128,7 +149,6 @@ def _pairs(fn: Any, quick: bool) -> int:
 
 
 def _run(quick: bool) -> list[dict[str, Any]]:
-    from camoptics.core.batch import run_batch
 
     rows: list[dict[str, Any]] = []
     names = ["colorchart.dng", "RAW_KODAK_DC50.KDC"] if quick else list(FILES)
@@ -164,30 +184,62 @@ def _run(quick: bool) -> list[dict[str, Any]]:
                                    _slope(path, pd.ours_result, method), _slope(path, pd.baseline_result, "ahd")))
     # batch: full-size decodes (heavy enough that process start-up does not dominate)
     batch_file = avail.get("Blackmagic.dng") or avail.get("colorchart.dng") or next(iter(avail.values()))
+    return rows + batch_rows(batch_file, quick)
+
+
+def batch_rows(batch_file: str, quick: bool = False) -> list[dict[str, Any]]:
+    """The batch rows alone (``python -m benchmarks.bench_raw --batch``)."""
+    from camoptics.core.batch import run_batch
+
+    rows: list[dict[str, Any]] = []
     items = [batch_file] * (8 if quick else 6)
     name = Path(batch_file).name
     run_batch(_ours_bilinear_shape, items[:2], workers=2, progress=False)  # warm up
     n = 2 if quick else 3
 
     def two() -> Any:
-        res = run_batch(_ours_bilinear_shape, items, workers=2, progress=False)
-        assert all(r.ok for r in res)
+        res = _cpu(lambda: run_batch(_ours_bilinear_shape, items, workers=2, progress=False))
+        assert all(r.ok for r in res[0])
         return res
 
     def one() -> Any:
-        return run_batch(_ours_bilinear_shape, items, workers=1, progress=False)
+        return _cpu(lambda: run_batch(_ours_bilinear_shape, items, workers=1, progress=False))
+
+    def cpu(p: Any) -> tuple[str, str]:
+        return f"CPU {p.ours_result[1]:.2f} s", f"CPU {p.baseline_result[1]:.2f} s"
 
     p1s = paired(two, lambda: _one_thread(one), pairs=n, warmup=False)
     rows.append(paired_row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", p1s,
-                           "ours, 1 process, 1 thread", "speed-up = scaling with 2 workers", ""))
+                           "ours, 1 process, 1 thread (speed-up = scaling with 2 workers)", *cpu(p1s)))
     p1 = paired(two, one, pairs=n, warmup=False)
     rows.append(paired_row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", p1,
-                           "ours, 1 process (2 threads decode the JPEG tiles, OpenCV's pool)", "", ""))
-    pb = paired(two, lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False), pairs=n, warmup=False)
+                           "ours, 1 process (2 threads decode the JPEG tiles, OpenCV's pool)", *cpu(p1)))
+    pb = paired(two, lambda: _cpu(lambda: run_batch(_rawpy_linear_shape, items, workers=2, progress=False)),
+                pairs=n, warmup=False)
     rows.append(paired_row("raw batch", f"{len(items)} x {name} bilinear, 2 workers", pb,
-                           "rawpy linear recipe LINEAR, 2 workers", "", ""))
+                           "rawpy linear recipe LINEAR, 2 workers", *cpu(pb)))
     return rows
 
 
+def _cpu(fn: Any) -> tuple[Any, float]:
+    """``fn()`` and the CPU time (user + system, s) it took in this process and its workers."""
+    import resource
+
+    def now() -> float:
+        a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+    c0 = now()
+    out = fn()
+    return out, now() - c0
+
+
 if __name__ == "__main__":
-    print_rows(run(quick="--quick" in sys.argv))
+    if "--batch" in sys.argv:  # the batch rows only, on Blackmagic.dng
+        import rawpy  # noqa: F401  (loads libgomp, which the limit must see)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="openmp"):
+            print_rows(batch_rows(str(FILES["Blackmagic.dng"]), quick="--quick" in sys.argv))
+    else:
+        print_rows(run(quick="--quick" in sys.argv))
