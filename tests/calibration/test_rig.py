@@ -304,3 +304,63 @@ def test_board_warp_is_estimated_jointly(tmp_path):
     assert back.board_warp_m == rig.board_warp_m and back.board_warp_std_m == rig.board_warp_std_m
     f = save_rig(tmp_path / "rig.yaml", rig)
     np.testing.assert_allclose(load_rig(f).board_warp_m, rig.board_warp_m, rtol=1e-9)
+
+
+def test_quick_start_gives_the_full_single_camera_solves_solution(monkeypatch):
+    """The quick single-camera start (plain calibrateCamera / the equidistant fisheye seed refined
+    by the rig's LM; issue 21) reaches the joint solution the full regularised single-camera solve
+    (``full_init``, the start before it) reaches: the reference is that solve, tolerance 1e-7 on
+    T_cam_ref (measured 1e-9) and 1e-9 px on the RMS."""
+    import camoptics.calibration.rig.init as rig_init
+    import camoptics.calibration.rig.solve as rig_solve
+
+    models, T, names = three_camera_rig()
+    cams, P, _ = simulate(models, T, names, n_frames=16, noise_px=0.2, seed=5)
+    assert all(rig_init._quick_init(c, P) is not None for c in cams)  # the quick path is the one taken
+    quick = calibrate_rig(cams, P)
+    monkeypatch.setattr(rig_solve, "init_camera", rig_init.full_init)
+    full = calibrate_rig(cams, P)
+    for a, b in zip(quick.cameras, full.cameras, strict=True):
+        np.testing.assert_allclose(a.T_cam_ref, b.T_cam_ref, atol=1e-7)
+    assert quick.rms_px == pytest.approx(full.rms_px, abs=1e-9)
+
+
+def test_fold_check_of_the_quick_start_matches_check_valid_region():
+    """``_folds_among`` (the valid region searched only over the observed field) against
+    ``check_valid_region(model, pixels).covers_points`` (the full search), on a strongly
+    barrel-distorted opencv5 model that folds inside its image and on a benign one."""
+    from camoptics.calibration.models import CameraModel, check_valid_region
+    from camoptics.calibration.rig.init import _folds_among
+
+    K = [[500, 0, 320], [0, 500, 240], [0, 0, 1]]
+    seen = set()
+    for d in ([-0.9, 0.1, 0.001, -0.002, 0.0], [-0.2, 0.05, 0.0005, 0.0003, 0.0]):
+        m = CameraModel((640, 480), K, d, "opencv5")
+        for half in (60, 150, 319):  # a square of pixels around the centre, out to the image edge
+            g = np.linspace(-half, half, 15)
+            px = np.stack(np.meshgrid(g + 320, g * 0.75 + 240), -1).reshape(-1, 2)
+            rays = m.unproject(px[np.isfinite(m.unproject(px)).all(axis=1)])
+            theta = float(np.max(np.arccos(np.clip(rays[:, 2] / np.linalg.norm(rays, axis=1), -1, 1))))
+            folds = _folds_among(m, px, theta)
+            assert folds == (not check_valid_region(m, px).covers_points), (d, half)
+            seen.add(folds)
+    assert seen == {True, False}  # the strong model folds out to the image edge, nothing else does
+
+
+def test_rotation_helpers_against_scipy_and_opencv():
+    """Rodrigues vectors <-> matrices against scipy's Rotation, dR/dv against cv2.Rodrigues's
+    Jacobian, including angles near 0 and near pi."""
+    import cv2
+
+    from camoptics.calibration.rig.transforms import rotation_derivatives, rotation_matrices, rotation_vectors
+
+    rng = np.random.default_rng(0)
+    v = np.r_[rng.normal(size=(40, 3)), 1e-7 * rng.normal(size=(3, 3)), [[np.pi - 1e-6, 0, 0], [0, 0, 0]]]
+    v = v[np.linalg.norm(v, axis=1) < np.pi]
+    R = Rotation.from_rotvec(v).as_matrix()
+    np.testing.assert_allclose(rotation_matrices(v), R, atol=1e-14)
+    for x, Rx in zip(v, R, strict=True):
+        np.testing.assert_allclose(rotation_matrices(x)[0], Rx, atol=1e-14)
+        np.testing.assert_allclose(rotation_vectors(Rx)[0], x, atol=1e-12)
+        J = cv2.Rodrigues(x)[1].reshape(3, 3, 3)  # (k, row, col)
+        np.testing.assert_allclose(np.moveaxis(rotation_derivatives(x)[0], -1, 0), J, atol=1e-8)
