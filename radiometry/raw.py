@@ -908,10 +908,9 @@ def _half_cfa(
         else:
             np.greater_equal(v, thr, out=hit)
         sat |= hit
-    for c in range(3):
-        if planes[c] is None:  # a pattern without this colour: zeros, as before
-            planes[c] = np.zeros((h2, w2), dtype=np.float32)
-    return np.asarray(cv2.merge(planes)).reshape(h2, w2, 3), sat
+    # a pattern without a colour: zeros there, as before
+    full: list[NDArray[np.float32]] = [np.zeros((h2, w2), np.float32) if q is None else q for q in planes]
+    return np.asarray(cv2.merge(full), dtype=np.float32).reshape(h2, w2, 3), sat
 
 
 def load_dark(paths: ArrayLike | str | os.PathLike[str] | list[Any]) -> NDArray[np.float32]:

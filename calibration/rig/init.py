@@ -225,7 +225,7 @@ def _fisheye_init(
             ok, rv, tv = cv2.solvePnP(o, u, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
             if not ok:
                 return math.inf, [], []
-            rv, tv = rv.ravel(), tv.ravel()
+            rv, tv = np.asarray(rv, np.float64).ravel(), np.asarray(tv, np.float64).ravel()
             X = o @ transform_from_rvec(rv, tv)[:3, :3].T + tv
             rho = np.hypot(X[:, 0], X[:, 1])
             q = c + f * (np.arctan2(rho, X[:, 2]) / np.where(rho > 0, rho, 1.0))[:, None] * X[:, :2]
