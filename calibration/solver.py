@@ -47,19 +47,28 @@ The priors (:func:`distortion_prior`):
   squared shift to that solution: dyfcalid 98 %, median ratio 0.82; left*.jpg 100 %, 0.85
   (5x: 100 %, 0.49 and 0.35, twice too wide).
 
-How mrcal scales its regularisation (``mrcal.c``, ``optimizer_callback``): a fixed penalty,
-residual ``0.1 k_j`` per distortion coefficient (``nominal_pixel_error / nominal_err`` with 0.1 px
-and 1), five times harder for the rational denominator, ``0.1 (c - c_centre) / (0.1 W)`` for the
-principal point, against data residuals in pixels. As a prior that is ``k_j ~ N(0, (10 sigma)^2)``
-with ``sigma`` the corner noise: the cleaner the corners, the tighter the prior (0.2 at the 0.02 px
-of clean renders, 1-2 on real sets). mrcal's uncertainty then propagates only the corner noise
-(the sandwich ``(J^T J)^-1 J_obs^T J_obs (J^T J)^-1``, ``mrcal.projection_uncertainty``), not the
-bias the penalty brings. Here the prior is a prior on the lens, the same whatever the noise,
-``k_j ~ N(0, s^2)`` with ``s =`` :data:`DISTORTION_PRIOR_SIGMA` = 0.1, and the reported
-uncertainty is the mean square error of the estimate under a weak prior ``N(0, 0.5^2)``
-(:data:`UNCERTAINTY_PRIOR_SIGMA`; :func:`camoptics.calibration.uncertainty.covariance_with_model_error`):
-that posterior's covariance plus the squared shift between its solution and the reported one, so
-the shrinkage is part of the error bars.
+How mrcal scales its regularisation (``mrcal.c``, ``optimizer_callback``): on its master after
+2.5.2 (the commit "Reworked regularization", June 2026), a fixed penalty, residual ``0.1 k_j`` per
+distortion coefficient (``nominal_pixel_error / nominal_err`` with 0.1 px and 1), five times harder
+for the rational denominator, ``0.1 (c - c_centre) / (0.1 W)`` for the principal point, against
+data residuals in pixels. As a prior that is ``k_j ~ N(0, (10 sigma)^2)`` with ``sigma`` the corner
+noise: the cleaner the corners, the tighter the prior (0.2 at the 0.02 px of clean renders, 1-2 on
+real sets). In the releases 2.2 to 2.5.2 (the 2.2 of issue 19's "8.4 px", the 2.5 of its
+uncertainty comparison) the penalty was sized to 0.5 % of the expected data cost, split between the
+distortion and the centre terms: residual ``s k_j`` with ``s^2 = N_meas 0.005 / 2 / (N_d 2^2)``,
+i.e. ``k_j ~ N(0, (40 sigma sqrt(N_d / N_meas))^2)`` and the principal point ``~ N(centre, (500
+sigma sqrt(800 / N_meas))^2)`` px, a penalty that grows with the data as the data's own weight does
+(1-sigma 0.05 and 7.9 px for 12 views of 54 corners at 0.02 px). Neither version scales with the
+focal length or the observed field, nor penalises the higher radial orders harder: every numerator
+coefficient, tangential and thin-prism term gets the same weight, the denominator ``k4..k6`` five
+times more. mrcal's uncertainty then propagates only the corner noise (the sandwich ``(J^T J)^-1
+J_obs^T J_obs (J^T J)^-1``, ``mrcal.projection_uncertainty``), not the bias the penalty brings.
+Here the prior is a prior on the lens, the same whatever the noise, ``k_j ~ N(0, s^2)`` with ``s
+=`` :data:`DISTORTION_PRIOR_SIGMA` = 0.1, and the reported uncertainty is the mean square error of
+the estimate under a weak prior ``N(0, 0.5^2)`` (:data:`UNCERTAINTY_PRIOR_SIGMA`;
+:func:`camoptics.calibration.uncertainty.covariance_with_model_error`): that posterior's covariance
+plus the squared shift between its solution and the reported one, so the shrinkage is part of the
+error bars.
 
 Measured (``calibrate`` defaults otherwise). Renders of :mod:`camoptics.calibration.synthetic` made
 for the measurement (12 views of a 9x6 20 mm board, SB corners, blur 0.7 px, noise 1 grey level,
@@ -109,12 +118,51 @@ centre-only set above (exact and detected corners, 36 sets, 95-100 %), where the
 posterior covariance covers 62-100 % on the k3 = 0.25 lens. Re-measured for the k3 = -0.01
 lens (seeds 1-6, detected corners): worst point 4.29 / 1.20 / 0.32 / 10.0 / 8.52 / 2.95 px,
 the reported 3-sigma covering 100 % of the grid on all six (no prior: 4.8 / 43 / 2.3 / 289 /
-334 / 5.5 px, 66-100 %), fx within 0.025 %. Tightening to ``s = 0.05`` would meet the 5 px line
-on all six (4.1 px at worst) but puts 11 px of bias into well-spread views of the k3 = 0.25
-lens (0.1: 4.5 px; no prior: 1.4 px): a loss where the data are good is worse than one where
-they are missing, so 0.1 stays. The default applies to the pinhole family only: these
-measurements say nothing about Kannala-Brandt's k1..k4, and the fisheye model is solved
-without a prior unless ``calibrate(regularization=<1-sigma>)`` asks for one.
+334 / 5.5 px, 66-100 %), fx within 0.025 %.
+
+Sixteen seeds and two more lenses (detected corners, the renders above; the boards reach 33-40 % of
+the half-diagonal at the 99th percentile of the corners' radius, the spread renders 57-66 %,
+left*.jpg 68 %): worst point of the grid, px, the largest over the seeds and (in brackets) how many
+exceed 5 px; the worst point after mrcal's best rotation over the central disc
+(:func:`camoptics.calibration.crossval.projection_diff`) is within 0.1 px of these (s 0.1).
+"Field-scaled" tightens k2 and k3 as ``s (rho / 0.55)^5`` and ``s (rho / 0.55)^7`` below ``rho =
+0.55`` (``rho`` that radius over the half-diagonal: each term's 1-sigma displacement at the edge of
+the data held at what ``s`` gives at 0.55), centred on zero or on the continuation of the
+one-parameter division model [5]_ ``k2 = k1^2, k3 = -k1^3`` (k1 of the true lens); "mrcal 2.2" (to
+2.5.2) and "master" are the two scalings above at 0.02 px (master with our centre term).
+
+==========================  ========  =========  =========  =========  =========  =========  ==========
+set (k1, k2, k3), seeds     s 0.1     k2, k3     all 0.05   mrcal 2.2  master     field,     field,
+                                      at 0.05                                     zero       division
+==========================  ========  =========  =========  =========  =========  =========  ==========
+centre, sample lens, 16     10.0 (4)  7.9 (4)    8.5 (5)    8.6 (5)    15.0 (4)   12.0 (16)  2.3 (0)
+centre, -0.28 0.09 0, 8     8.8 (3)   8.0 (1)    8.9 (1)    8.9 (2)    13.6 (3)   12.2 (8)   1.4 (0)
+centre, -0.28 0 0, 6        13.6 (3)  9.0 (3)    8.1 (1)    8.0 (1)    18.5 (4)   1.6 (0)    17.6 (6)
+centre, -0.12 0.03 0, 6     3.4 (0)   2.9 (0)    3.1 (0)    3.1 (0)    4.8 (0)    3.1 (0)    1.8 (0)
+spread, k3 0.25, 6          4.5 (0)   11.2 (2)   11.0 (2)   11.1 (2)   2.3 (0)    4.5 (0)    4.6 (0)
+==========================  ========  =========  =========  =========  =========  =========  ==========
+
+The failing sets fail through k2 (the r^5 term): the estimate's k2 is 0.035-0.061 off the truth on
+each of them, the principal point within 1.1 px (a centre prior of 0.02 W moves no figure of seeds
+1-6 by more than 0.01 px), p1 and p2 within 3e-4, and holding k3 alone at ``N(0, 0.01^2)`` only
+moves seed 4 from 10.0 to 8.0 px. No prior that does not know the lens reaches the 5 px line on all
+of these: a prior at the right k2 does (the division-centred one on the two lenses with k2 = 0.09,
+the zero-centred one on the lens with k2 = 0) and costs 12-18 px on the other, because the
+centre-only corners do not see k2: with it held at 0, the sample lens refits its exact corners (no
+noise) to 0.0012-0.0018 px RMS, a tenth of the detector's noise, and projects 12.5-12.8 px from the
+truth at the worst grid point (seeds 1-6; tests/calibration/test_solver.py). Any estimate from such
+corners is >= 6.3 px off on one of the two lenses; the halfway prior (division centre halved,
+field-scaled) is 9.4 px at worst. ``s = 0.05`` (and mrcal 2.2's 0.05 at these renders' noise) is
+within 5 px on the first six seeds of the sample lens (4.1 px) but not on seeds 7-16 (8.1 / 5.2 /
+8.0 / 8.1 / 8.5 px on seeds 7, 10, 12, 15, 16) and puts 11 px of bias into well-spread views of the
+k3 = 0.25 lens (0.1: 4.5 px; no prior: 1.4 px): a loss where the data are good is worse than one
+where they are missing, so 0.1 stays. Its reported 3-sigma covers the truth at >= 99 % of the grid
+on 34 of the 36 centre-only sets of the small-k3 lenses and at 77 % on seed 8 of the two lenses
+with k2 = 0.09: there the detector's corner errors are correlated (fx 0.10 % off with every prior,
+inside the data 3.5 sigma); the same poses with the exact corners plus i.i.d. 0.02 px noise: fx
+0.014 % off, 100 % covered. The default applies to the pinhole family only: these measurements say
+nothing about Kannala-Brandt's k1..k4, and the fisheye model is solved without a prior unless
+``calibrate(regularization=<1-sigma>)`` asks for one.
 
 The board warp is mrcal's two-parameter flex: the board's z in its own frame is
 ``w_x 4 x_r (1 - x_r) + w_y 4 y_r (1 - y_r)`` with ``x_r, y_r`` in ``[0, 1]`` across the outer
@@ -132,6 +180,8 @@ References
 .. [4] D. W. Marquardt, "An algorithm for least-squares estimation of nonlinear parameters",
    J. SIAM 11(2), 1963 (the damped normal equations of :func:`refine`; Jacobians are
    ``scipy.sparse`` matrices).
+.. [5] A. W. Fitzgibbon, "Simultaneous linear estimation of multiple view geometry and lens
+   distortion", CVPR 2001 (the one-parameter division model).
 """
 
 from __future__ import annotations

@@ -132,7 +132,40 @@ def _truth_check(cam, board, cal, dets, truth, cov=None):
 #: renders of the sample camera, seeds 1-6, measured with this file's helpers: the reported
 #: 3-sigma bound covers the truth at 100 % of the grid on all six; without the prior 4.8 / 43.1 /
 #: 2.3 / 289 / 334 / 5.5 px, covering 66-100 %; fx within 0.025 % of the truth on all six.
+#: Seeds 7-16: 4.41 / 1.82 / 1.15 / 1.73 / 2.74 / 5.39 / 2.05 / 2.04 / 1.86 / 6.16 px (12 of 16
+#: within 5 px; why no prior reaches all: the next test and the solver's docstring).
 CENTRE_ONLY_WORST_PX = {1: 4.29, 2: 1.20, 3: 0.32, 4: 10.02, 5: 8.52, 6: 2.95}
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_centre_only_corners_cannot_tell_k2(seed):
+    """Why issue 19's "<= 5 px everywhere from centre-only boards" is out of reach of any prior
+    that does not know the lens: two lenses that differ only in k2 (the sample camera's 0.09,
+    and 0 with the other intrinsics and the poses refitted) put the corners of the centre-only
+    poses of ``_centre_renders`` (boards in the central 60 %, the data reaching 33-40 % of the
+    half-diagonal) within 0.002 px RMS of each other, a tenth of the detector's 0.02 px noise on
+    these renders, yet project 12.5-12.8 px apart at the worst point of the 16 x 12 grid (after
+    mrcal's best rotation over the central disc). Whatever an estimator returns from such
+    corners, it is >= 6.3 px off for one of the two lenses. Ground truth: exact projections of
+    the sample camera (no detector, no noise), seeds 1-6 measured 0.0012-0.0018 px RMS and
+    12.5-12.8 px; with k3 free as well the two fit to 0.0004 px and are 52-68 px apart."""
+    from camoptics.calibration.crossval import projection_diff
+
+    cam = sample_camera()
+    board = parse_board("chessboard:9x6:20mm")
+    poses = random_poses(cam, board, 12, rng=np.random.default_rng(seed), region=(0.2, 0.2, 0.8, 0.8),
+                         fill=(0.3, 0.45))  # fmt: skip
+    obj = board.object_points()
+    objs = [obj] * len(poses)
+    imgs = [cam.project(obj @ T[:3, :3].T + T[:3, 3]) for T in poses]
+    rv = np.array([cv2.Rodrigues(T[:3, :3])[0].ravel() for T in poses])
+    tv = np.array([T[:3, 3] for T in poses])
+    no_k2 = cam.with_dist(np.r_[cam.dist[0], 0.0, cam.dist[2:]], "opencv5")
+    r = refine(no_k2, rv, tv, objs, imgs, free=[n for n in cam.param_names if n not in ("k2", "k3")])
+    res = np.concatenate([r.model.project(o @ cv2.Rodrigues(a)[0].T + b) - q
+                          for o, q, a, b in zip(objs, imgs, r.rvecs, r.tvecs, strict=True)])  # fmt: skip
+    assert math.sqrt(float(np.mean(res**2))) < 0.005  # px: a quarter of the detector's noise
+    assert float(np.nanmax(projection_diff(cam, r.model, grid=(16, 12)).diff_px)) > 10.0  # px
 
 
 @pytest.mark.slow
