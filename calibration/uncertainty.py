@@ -488,8 +488,37 @@ def parameter_covariance(
     and ``dx/dq_obs = -I``, the linearised optimum moves by ``db = -(J^T J)^-1 J^T dq``, so
     ``Var(b) = sigma^2 (J^T J)^-1`` (mrcal, uncertainty.html, [1]; Hartley-Zisserman 5.2.4).
     The inverse is taken of the *whole* normal matrix with columns scaled to unit norm (for
-    conditioning); the intrinsics' block of it is their marginal covariance.
+    conditioning); the intrinsics' block of it is their marginal covariance. It runs with one BLAS
+    thread (:func:`camoptics.calibration.solver.single_threaded_blas`): the matrices are small
+    (a few hundred parameters), and OpenBLAS's threads spinning on a loaded machine made this
+    call 10-100x slower (7 ms idle, 80-700 ms at a load of 5-10 in ``python -m benchmarks``).
     """
+    from camoptics.calibration.solver import single_threaded_blas
+
+    with single_threaded_blas():
+        return _parameter_covariance(
+            model, rvecs, tvecs, object_points, image_points, inlier_masks, sigma_px=sigma_px,
+            fixed=fixed, fix_aspect_ratio=fix_aspect_ratio, dof_correction=dof_correction,
+            prior=prior, warp_bases=warp_bases, warp_m=warp_m,
+        )
+
+
+def _parameter_covariance(
+    model: CameraModel,
+    rvecs: ArrayLike,
+    tvecs: ArrayLike,
+    object_points: Sequence[ArrayLike],
+    image_points: Sequence[ArrayLike],
+    inlier_masks: Sequence[ArrayLike] | None,
+    *,
+    sigma_px: float | None,
+    fixed: Sequence[str],
+    fix_aspect_ratio: bool,
+    dof_correction: bool,
+    prior: Any,
+    warp_bases: Sequence[ArrayLike] | None,
+    warp_m: ArrayLike | None,
+) -> ParameterCovariance:
     names_int = list(model.param_names)
     unknown = [f for f in fixed if f not in names_int]
     if unknown:
