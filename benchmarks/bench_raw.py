@@ -30,7 +30,8 @@ while other sessions keep both cores busy a 2-worker batch gets the same CPU sha
 process: measured 2.28 CPU-s in 4.27 s for 2 workers against 2.11 CPU-s in 4.32 s for one
 process on one thread (0.53 and 0.49 of a core), the ratio 0.99 (0.94-1.09). No worker-side
 change can show scaling then; the CPU columns say so. The workers spend 10-20 % more CPU than
-one process (their first decodes; ``gc.freeze`` before the fork changed nothing); one OpenCV /
+one process: about 0.1 CPU-s a worker to start (8 x colorchart.dng: 0.60 against 0.38 CPU-s),
+``gc.freeze`` before the fork changed nothing; one OpenCV /
 BLAS thread per worker, set in the pool's initializer, deadlocked the second batch after a
 threaded in-process run (futex wait in the forked worker) and gained nothing: not kept.
 
