@@ -800,8 +800,9 @@ def valid_field_angles(
         first = np.where(folded, b.argmax(axis=1), theta.size)
         lo = np.where(first > 0, theta[np.maximum(first - 1, 0)], 0.0)
         hi = np.where(folded, theta[np.minimum(first, theta.size - 1)], search_limit)
-        # Bisection refines the fold angle of every folded azimuth at once.
-        for _ in range(40):
+        # Bisection refines the fold angle of every folded azimuth at once (none folded: nothing
+        # to refine, and 40 evaluations of the map saved; most fitted lenses, issue 21)
+        for _ in range(40 if bool(np.any(folded)) else 0):
             mid = 0.5 * (lo + hi)
             bm = bad(mid.reshape(m, 1))[:, 0]
             hi = np.where(folded & bm, mid, hi)
