@@ -36,10 +36,12 @@ rotations in scalar maths, one cached threadpoolctl controller, the baseline sig
 analytic. Where the time goes now (per-function timers, rendered sample, ~0.2 s on the loaded
 machine): the initialisations ~45 % (the two ``calibrateCamera`` ~10 %, the fisheye start ~15 %,
 the fold checks ~10 %, the PnP of the views not in the start ~7 %), the joint solve's four
-Jacobians and normal matrices ~35 %, uncertainty and result ~10 %. Paired ratio 1.44x
-(1.31-1.62); the 3-camera row 6.7x (5.2-11.6). 2x on the sample would need the normal matrix
-from the block structure (per camera and per frame) instead of a dense ``J^T J`` and a cheaper
-fold test at the observed rays: not done.
+Jacobians and normal matrices ~35 %, uncertainty and result ~10 %; the fold check then lost its
+40 bisection steps when nothing folds (``valid_field_angles``, 17 -> 4 ms a pinhole camera).
+Paired ratio 1.34-1.47x in three runs at load 5-9 (spreads 1.31-1.62, 0.90-1.80, 0.80-1.72);
+the 3-camera row 6.3-6.8x. 2x on the sample would need the normal matrix from the block
+structure (per camera and per frame) instead of a dense ``J^T J`` (~4 ms an iteration) and the
+fisheye start without its own Levenberg-Marquardt: not done.
 """
 
 from __future__ import annotations
