@@ -30,7 +30,7 @@ on the chosen views (LU, a 1e-6 stop) for the pinholes and an equidistant focal-
 (IPPE poses) refined by the rig's own Levenberg-Marquardt for the fisheye, with a fold check
 searched only over the observed field; the full regularised single-camera solve
 (``camoptics.calibration.rig.init.full_init``) is the fallback when that start fails or folds, and
-both starts give the same joint solution (``T_cam_ref`` to 1e-9). The Jacobian is one
+both starts give the same joint solution (``T_cam_ref`` to 1e-9-6e-8, the solver's tolerance). The Jacobian is one
 projection with derivatives per camera chained to the poses in numpy (dense below 2e6 entries),
 rotations in scalar maths, one cached threadpoolctl controller, the baseline sigma's gradient
 analytic. Where the time goes now (per-function timers, rendered sample, ~0.2 s on the loaded

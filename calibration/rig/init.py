@@ -118,8 +118,10 @@ def _quick_init(obs: CameraObservations, object_points: NDArray[np.float64]) -> 
     rejection and its parameter covariance are left out: the joint solve is unregularised, rejects
     outliers itself and starts as well from OpenCV's plain solution (measured against the full
     single-camera solve as the start, :func:`full_init`: the same joint solution, ``T_cam_ref``
-    to 1e-9 and the RMS to 1e-14 px, on the rendered rig sample, OpenCV's left/right samples and
-    three seeds of the synthetic three-camera rig of the tests).
+    to 1e-9 (6e-8 with 1 px noise: the solver's stopping tolerance), the same RMS and the same
+    outliers, on the rendered rig sample, OpenCV's left/right samples and seven synthetic
+    three-camera rigs of the tests' generator: full and partial views, 0.1-1 px noise, five
+    blunders in a fisheye view).
     """
     import dataclasses
 
