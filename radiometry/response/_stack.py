@@ -164,6 +164,33 @@ def _end_trend(h: NDArray[np.float64], start: int, w: int) -> NDArray[np.float64
     return np.clip(ext, 0.0, ref.max(axis=-1, keepdims=True))
 
 
+def trend_window(levels: int) -> int:
+    """Width of the window the histograms' trend beyond a clip is fitted on: 12 levels per 256."""
+    return max(4, round(12 * levels / 256))
+
+
+def _end_peak(pooled: NDArray[np.float64]) -> int | None:
+    """Distance of a clip's peak from the end of one channel's pooled histogram (read backwards).
+
+    Step 1 of :func:`_end_spike`: the first local maximum counted from the occupied end (where
+    the pooled count beyond reaches :data:`OCCUPIED_FRACTION` of all samples, at most ``L / 8``
+    levels from the end), within 8 levels per 256; None when the occupied end is further in.
+    """
+    L = pooled.size
+    total = float(pooled.sum())
+    if total <= 0:
+        return None
+    cum = np.cumsum(pooled)
+    start = int(np.searchsorted(cum, OCCUPIED_FRACTION * total, side="right"))
+    if start > L // 8:
+        return None
+    search = max(2, round(8 * L / 256))
+    p = start
+    while p + 1 < start + search and pooled[p + 1] > pooled[p]:
+        p += 1
+    return p
+
+
 def _end_spike(
     h: NDArray[np.float64],
     w: int,
@@ -210,19 +237,11 @@ def _end_spike(
     frames = np.zeros(C, np.int64)
     peaks = np.zeros(C, np.int64)
     pooled = h.sum(axis=0)[:, ::-1]  # (C, L), index = d
-    search = max(2, round(8 * L / 256))
-    max_offset = L // 8
     for c in range(C):
-        total_c = float(pooled[c].sum())
-        if total_c <= 0:
+        peak = _end_peak(pooled[c])
+        if peak is None:
             continue
-        cum = np.cumsum(pooled[c])
-        start = int(np.searchsorted(cum, OCCUPIED_FRACTION * total_c, side="right"))
-        if start > max_offset:
-            continue
-        p = start  # the first local maximum from the occupied end
-        while p + 1 < start + search and pooled[c, p + 1] > pooled[c, p]:
-            p += 1
+        p = peak
         if p + 4 * w >= L // 2:
             continue
         hc = h[:, c, ::-1]  # (P, L), index = d
@@ -301,7 +320,7 @@ def detect_clip_levels(
     keeps codes 2..254 (its black spike is 0..1, its saturation 255 alone).
     """
     P, C, L = hist.shape
-    w = max(4, round(12 * L / 256))
+    w = trend_window(L)
     width, bottom_width = max(2, round(8 * L / 256)), max(2, round(3 * L / 256))
     name = code_of_level if code_of_level is not None else (lambda k: int(k))
     notes: list[str] = []
@@ -554,29 +573,77 @@ def clip_histograms(
 
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
     also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
+
+    One pass per frame and channel (OpenCV's ``calcHist``, with the mask) for the histograms,
+    and one joint histogram per pair of consecutive frames for the partners, only for the
+    pairs :func:`_partner_contamination` reads (the longer frame holds at least 30 pixels at
+    the top peak) and over the levels it reads (the top peak and the trend window beyond it;
+    the partner rows elsewhere are zero); the pixels are neither stacked nor copied.
     """
+    import cv2
+
     H, W = images[0].shape[:2]
     s = max(1, int(np.sqrt(H * W / float(CLIP_PIXELS))))
-    sub = np.stack([np.asarray(im)[::s, ::s] for im in images])
-    if sub.ndim == 3:
-        sub = sub[..., None]
-    sub = sub[..., :3].reshape(len(images), -1, min(sub.shape[3], 3))
+    planes = [_level_plane(np.asarray(im)[::s, ::s], bit_depth, levels) for im in images]
+    C = 1 if planes[0].ndim == 2 else planes[0].shape[2]
+    m8 = None
     if mask is not None:
-        sub = sub[:, np.asarray(mask, dtype=bool)[::s, ::s].ravel()]
+        m8 = np.ascontiguousarray(np.asarray(mask, dtype=bool)[::s, ::s]).view(np.uint8)
+    L = int(levels)
+    P = len(planes)
+    hist = np.empty((P, C, L))
+    for j, pl in enumerate(planes):
+        for c in range(C):
+            hist[j, c] = cv2.calcHist([pl], [c], m8, [L], [0, L]).ravel()
+    if not partners:
+        return hist
+    partner = np.zeros((3, max(P - 1, 0), C, L))
+    v = np.arange(L, dtype=np.float64)
+    for c in range(C):
+        p = _end_peak(hist[:, c, ::-1].sum(axis=0))
+        if p is None:
+            continue
+        # the levels _partner_contamination reads: the peak and the trend window beyond it
+        lo = max(0, L - p - 4 * trend_window(L))
+        for j in range(P - 1):
+            if hist[j + 1, c, L - 1 - p] < _PARTNER_MIN_PEAK:
+                continue  # not read (_partner_contamination skips the pair)
+            J = cv2.calcHist(
+                [planes[j + 1], planes[j]], [c, C + c], m8, [L - lo, L], [lo, L, 0, L]
+            ).astype(np.float64)
+            partner[0, j, c, lo:] = J.sum(axis=1)
+            partner[1, j, c, lo:] = J @ v
+            partner[2, j, c, lo:] = J @ (v * v)
+    return hist, partner
+
+
+#: A pair of frames informs the partner test only when its longer frame holds at least this many
+#: pixels at the clip's peak (:func:`_partner_contamination`).
+_PARTNER_MIN_PEAK = 30
+
+
+def _level_plane(im: NDArray[Any], bit_depth: int, levels: int) -> NDArray[Any]:
+    """Levels of an image (first 3 channels) as a contiguous uint8/uint16 array for calcHist."""
+    if im.ndim == 3:
+        im = im[..., :3]
     if levels != 2**bit_depth:
-        sub = ((sub.astype(np.int64) * levels) >> bit_depth).astype(np.uint16)
-    elif sub.dtype not in (np.uint8, np.uint16):
-        sub = sub.astype(np.uint16)
-    sub = np.ascontiguousarray(sub)
-    hist = level_histograms(sub, levels)
-    return (hist, partner_statistics(sub, levels)) if partners else hist
+        k = int(levels).bit_length() - 1
+        if levels == 2**k and im.dtype in (np.uint8, np.uint16):
+            im = (im >> (bit_depth - k)).astype(np.uint16)  # the same floor, no int64 copy
+        else:
+            im = ((im.astype(np.int64) * levels) >> bit_depth).astype(np.uint16)
+    elif im.dtype not in (np.uint8, np.uint16):
+        im = im.astype(np.uint16)
+    return np.ascontiguousarray(im)
 
 
 def partner_statistics(levels_idx: NDArray[np.integer], L: int) -> NDArray[np.float64]:
     """How the pixels at each level of frame ``j + 1`` read in the shorter frame ``j``.
 
     Returns ``(3, P - 1, C, L)``: the count, sum and sum of squares of the partner levels
-    (frame ``j``) of the pixels at each level of frame ``j + 1``, frames in exposure order.
+    (frame ``j``) of the pixels at each level of frame ``j + 1``, frames in exposure order,
+    for population levels ``(P, n, C)`` (every pair; :func:`clip_histograms` computes the same
+    from joint histograms, for the pairs that are read).
     """
     P, _, C = levels_idx.shape
     out = np.zeros((3, max(P - 1, 0), C, L))
@@ -616,7 +683,7 @@ def _partner_contamination(
     d = np.arange(p, p + width)
     for q in range(cnt.shape[0]):
         n = cnt[q]
-        if n[p] < 30:
+        if n[p] < _PARTNER_MIN_PEAK:
             continue
         ok = n[x] >= 5
         if ok.sum() < 5:
