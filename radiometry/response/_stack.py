@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -442,6 +442,8 @@ class Stack:
         Local contrast (3x3 range) of the middle exposure at the population pixels.
     images : tuple of arrays
         The input images in time order (not copied), for the quality figures' noise estimate.
+    cache : dict
+        Results derived from the stack once and read by several steps (the observation masks).
     """
 
     levels_idx: NDArray[np.integer]
@@ -456,6 +458,7 @@ class Stack:
     shape: tuple[int, int]
     contrast: NDArray[np.float32] | None = None
     images: tuple[NDArray[Any], ...] = ()
+    cache: dict[Any, Any] = field(default_factory=dict, repr=False)
 
     @property
     def n_exposures(self) -> int:
@@ -829,9 +832,14 @@ def _size(shape: tuple[int, ...]) -> str:
 
 
 def channel_observations(stack: Stack, channel: int) -> tuple[NDArray[np.integer], NDArray[np.bool_]]:
-    """Levels ``(P, n)`` of one channel and their observation mask."""
+    """Levels ``(P, n)`` of one channel and their observation mask (found once per stack)."""
     lev = stack.levels_idx[:, :, channel]
-    obs = observation_mask(lev, stack.clip.black[channel], stack.clip.saturation[channel], axis=0)
+    key = ("observations", channel)
+    if key not in stack.cache:
+        stack.cache[key] = observation_mask(
+            lev, stack.clip.black[channel], stack.clip.saturation[channel], axis=0
+        )
+    obs: NDArray[np.bool_] = stack.cache[key]
     return lev, obs
 
 
@@ -904,14 +912,14 @@ def sample_pixels(
     bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.intp)
     levc = lev[:, cand]
     obsc = obs[:, cand]
-    p = np.zeros(cand.size, np.float64)
-    for j in range(P):
-        bins = bin_of_level[levc[j]]
-        counts = np.bincount(bins, weights=obsc[j], minlength=n_bins)
-        table = 1.0 / np.maximum(counts, 1.0)
-        pj = table[bins]
-        pj[~obsc[j]] = 0.0
-        np.maximum(p, pj, out=p)
+    # every exposure's bins at once: bin b of exposure j is entry j * n_bins + b, and a
+    # non-observation entry P * n_bins (probability 0); int32 keeps the passes narrow
+    bins = np.take(bin_of_level.astype(np.int32), levc)
+    bins += (np.arange(P, dtype=np.int32) * n_bins)[:, None]
+    bins[~obsc] = P * n_bins
+    counts = np.bincount(bins.ravel(), minlength=P * n_bins + 1)[: P * n_bins]
+    table = np.append(1.0 / np.maximum(counts, 1.0), 0.0)
+    p = table[bins].max(axis=0)
     need = int(np.ceil((L + 1) / max(P - 1, 1))) + 1
     if max_observations is not None:
         per_pixel = float(np.count_nonzero(obsc)) / cand.size

@@ -49,7 +49,7 @@ from typing import Any, cast
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
+import scipy.linalg.lapack
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import nnls
 
@@ -151,8 +151,15 @@ def smoothness_matrix(L: int, w: NDArray[np.float64]) -> NDArray[np.float64]:
     still smooth (they are then extrapolated from the fitted range, linearly in ``g``).
     """
     ws = np.maximum(w[1:-1], SMOOTH_FLOOR * float(w.max()))
-    D2 = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(L - 2, L))
-    return (D2.T @ sp.diags(ws**2) @ D2).toarray()
+    q = ws**2
+    stencil = (1.0, -2.0, 1.0)
+    out = np.zeros((L, L))
+    r = np.arange(L - 2)
+    # the pentadiagonal product, stencil pair by stencil pair (rows r of D2 touch r..r+2)
+    for i, ci in enumerate(stencil):
+        for j, cj in enumerate(stencil):
+            out[r + i, r + j] += (ci * cj) * q
+    return out
 
 
 def _lam2(kappa: float, total: float, w: NDArray[np.float64], L: int) -> float:
@@ -162,14 +169,16 @@ def _lam2(kappa: float, total: float, w: NDArray[np.float64], L: int) -> float:
 
 def _solve_free(H: NDArray[np.float64], c: NDArray[np.float64], mid: int) -> NDArray[np.float64]:
     """Minimiser of ``g^T H g - 2 c^T g`` with ``g(mid) = 0`` (drop that row and column)."""
-    keep = np.r_[0:mid, mid + 1 : H.shape[0]]
-    Hk = H[np.ix_(keep, keep)]
+    Hk = np.delete(np.delete(H, mid, axis=0), mid, axis=1)
+    ck = np.delete(c, mid)
     ridge = 1e-10 * float(np.trace(Hk)) / Hk.shape[0]
     Hk[np.diag_indices_from(Hk)] += ridge
-    gk = scipy.linalg.solve(Hk, c[keep], assume_a="pos", check_finite=False)
-    g = np.zeros(H.shape[0])
-    g[keep] = gk
-    return g
+    # one LAPACK call (Cholesky factor and solve): scipy.linalg.solve's checks cost more than
+    # the 255 x 255 factorisation itself
+    _, gk, info = scipy.linalg.lapack.dposv(Hk, ck)
+    if info != 0:  # not positive definite to working precision: LU with partial pivoting
+        gk = scipy.linalg.solve(Hk, ck, check_finite=False)
+    return np.insert(gk, mid, 0.0)
 
 
 def _quad(H: NDArray[np.float64], c: NDArray[np.float64], K: float, g: NDArray[np.float64]) -> float:
