@@ -577,11 +577,11 @@ def clip_histograms(
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
     also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
 
-    One pass per frame and channel (OpenCV's ``calcHist``, with the mask) for the histograms,
-    and one joint histogram per pair of consecutive frames for the partners, only for the
-    pairs :func:`_partner_contamination` reads (the longer frame holds at least 30 pixels at
-    the top peak) and over the levels it reads (the top peak and the trend window beyond it;
-    the partner rows elsewhere are zero); the pixels are neither stacked nor copied.
+    With ``partners`` (up to 256 levels), one joint histogram (OpenCV's ``calcHist``, with the
+    mask) per pair of consecutive frames and channel gives both: its margins are the frames'
+    histograms, its rows the partner statistics; beyond 256 levels one histogram per frame and
+    channel, and the partners where they are read (:func:`_top_partners`). The pixels are
+    neither stacked nor copied.
     """
     import cv2
 
@@ -595,34 +595,67 @@ def clip_histograms(
     L = int(levels)
     P = len(planes)
     hist = np.empty((P, C, L))
-    for j, pl in enumerate(planes):
-        for c in range(C):
-            hist[j, c] = cv2.calcHist([pl], [c], m8, [L], [0, L]).ravel()
-    if not partners:
-        return hist
-    partner = np.zeros((3, max(P - 1, 0), C, L))
     v = np.arange(L, dtype=np.float64)
+    if not partners or P < 2 or L > 256:
+        for j, pl in enumerate(planes):
+            for c in range(C):
+                hist[j, c] = cv2.calcHist([pl], [c], m8, [L], [0, L]).ravel()
+        if not partners:
+            return hist
+        return hist, _top_partners(planes, hist, m8)
+    # one joint histogram per pair of consecutive frames and channel: its margins are both
+    # frames' histograms, its rows the partner statistics (one pass over each pair)
+    partner = np.empty((3, P - 1, C, L))
     for c in range(C):
-        p = _end_peak(hist[:, c, ::-1].sum(axis=0))
-        if p is None:
-            continue
-        # the levels _partner_contamination reads: the peak and the trend window beyond it
-        lo = max(0, L - p - 4 * trend_window(L))
         for j in range(P - 1):
-            if hist[j + 1, c, L - 1 - p] < _PARTNER_MIN_PEAK:
-                continue  # not read (_partner_contamination skips the pair)
             J = cv2.calcHist(
-                [planes[j + 1], planes[j]], [c, C + c], m8, [L - lo, L], [lo, L, 0, L]
+                [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
             ).astype(np.float64)
-            partner[0, j, c, lo:] = J.sum(axis=1)
-            partner[1, j, c, lo:] = J @ v
-            partner[2, j, c, lo:] = J @ (v * v)
+            rows = J.sum(axis=1)
+            partner[0, j, c] = rows
+            partner[1, j, c] = J @ v
+            partner[2, j, c] = J @ (v * v)
+            hist[j + 1, c] = rows
+            if j == 0:
+                hist[0, c] = J.sum(axis=0)
     return hist, partner
 
 
 #: A pair of frames informs the partner test only when its longer frame holds at least this many
 #: pixels at the clip's peak (:func:`_partner_contamination`).
 _PARTNER_MIN_PEAK = 30
+
+
+def _top_partners(
+    planes: Sequence[NDArray[Any]], hist: NDArray[np.float64], m8: NDArray[np.uint8] | None
+) -> NDArray[np.float64]:
+    """Partner statistics of the pairs and levels :func:`_partner_contamination` reads.
+
+    For more than 256 levels a full joint histogram per pair costs more than the pass over the
+    pixels: only pairs whose longer frame holds at least :data:`_PARTNER_MIN_PEAK` pixels at
+    the top peak, and only the rows of the peak and the trend window beyond it, are counted;
+    the other entries are zero (the test skips them).
+    """
+    import cv2
+
+    P, C, L = hist.shape
+    partner = np.zeros((3, max(P - 1, 0), C, L))
+    v = np.arange(L, dtype=np.float64)
+    for c in range(C):
+        p = _end_peak(hist[:, c, ::-1].sum(axis=0))
+        if p is None:
+            continue
+        lo = max(0, L - p - 4 * trend_window(L))
+        for j in range(P - 1):
+            if hist[j + 1, c, L - 1 - p] < _PARTNER_MIN_PEAK:
+                continue
+            J = cv2.calcHist(
+                [planes[j + 1], planes[j]], [c, C + c], m8, [L - lo, L], [lo, L, 0, L]
+            ).astype(np.float64)
+            partner[0, j, c, lo:] = J.sum(axis=1)
+            partner[1, j, c, lo:] = J @ v
+            partner[2, j, c, lo:] = J @ (v * v)
+    return partner
 
 
 def _level_plane(im: NDArray[Any], bit_depth: int, levels: int) -> NDArray[Any]:
