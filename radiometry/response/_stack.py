@@ -726,8 +726,11 @@ def _partner_contamination(
             continue
         m = s1[q] / np.maximum(n, 1.0)
         v = np.maximum(s2[q] / np.maximum(n, 1.0) - m * m, 0.0) / np.maximum(n, 1.0)
-        coef = np.polyfit(x[ok], m[x[ok]], 1, w=np.sqrt(n[x[ok]]))
-        transfer = np.polyval(coef, d)
+        # weighted straight line (weights = counts) in closed form
+        xs, ys, ns = x[ok].astype(np.float64), m[x[ok]], n[x[ok]]
+        xm, ym = float(ns @ xs) / float(ns.sum()), float(ns @ ys) / float(ns.sum())
+        slope = float(ns @ ((xs - xm) * (ys - ym))) / float(ns @ (xs - xm) ** 2)
+        transfer = ym + slope * (d - xm)
         gap = m[p] - transfer
         if gap[0] <= 3.0 * np.sqrt(v[p]):
             continue  # clipped pixels read no brighter than the transfer: no information
