@@ -107,7 +107,8 @@ def reduced_normal_equations(
     """
     s = a.sum(axis=1)
     keep = s > 0
-    z, a, s = z[keep], a[keep], s[keep]
+    if not keep.all():
+        z, a, s = z[keep], a[keep], s[keep]
     nz = a > 0
     rows, cols_j = np.nonzero(nz)  # observations, pixel by pixel
     cols = z[rows, cols_j]
@@ -132,7 +133,8 @@ def reduced_normal_equations(
         M = np.zeros((L, L))
     # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
     diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
-    H = -(M + M.T)
+    H = M + M.T
+    np.negative(H, out=H)
     H[np.diag_indices(L)] += diag
     ab = a * log_t[None, :]
     abs_ = ab.sum(axis=1)
@@ -169,15 +171,23 @@ def _lam2(kappa: float, total: float, w: NDArray[np.float64], L: int) -> float:
 
 def _solve_free(H: NDArray[np.float64], c: NDArray[np.float64], mid: int) -> NDArray[np.float64]:
     """Minimiser of ``g^T H g - 2 c^T g`` with ``g(mid) = 0`` (drop that row and column)."""
-    Hk = np.delete(np.delete(H, mid, axis=0), mid, axis=1)
+    n = H.shape[0] - 1
+
+    def without_mid() -> NDArray[np.float64]:
+        Hk = np.empty((n, n), order="F")  # one copy without row and column mid, for LAPACK
+        Hk[:mid, :mid] = H[:mid, :mid]
+        Hk[:mid, mid:] = H[:mid, mid + 1 :]
+        Hk[mid:, :mid] = H[mid + 1 :, :mid]
+        Hk[mid:, mid:] = H[mid + 1 :, mid + 1 :]
+        Hk[np.diag_indices_from(Hk)] += 1e-10 * float(np.trace(Hk)) / n
+        return Hk
+
     ck = np.delete(c, mid)
-    ridge = 1e-10 * float(np.trace(Hk)) / Hk.shape[0]
-    Hk[np.diag_indices_from(Hk)] += ridge
     # one LAPACK call (Cholesky factor and solve): scipy.linalg.solve's checks cost more than
     # the 255 x 255 factorisation itself
-    _, gk, info = scipy.linalg.lapack.dposv(Hk, ck)
+    _, gk, info = scipy.linalg.lapack.dposv(without_mid(), ck, overwrite_a=1)
     if info != 0:  # not positive definite to working precision: LU with partial pivoting
-        gk = scipy.linalg.solve(Hk, ck, check_finite=False)
+        gk = scipy.linalg.solve(without_mid(), ck, check_finite=False)
     return np.insert(gk, mid, 0.0)
 
 
