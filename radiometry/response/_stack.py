@@ -443,7 +443,8 @@ class Stack:
     images : tuple of arrays
         The input images in time order (not copied), for the quality figures' noise estimate.
     cache : dict
-        Results derived from the stack once and read by several steps (the observation masks).
+        Results derived from the stack once and read by several steps (the observation masks,
+        the sampler's value bins).
     """
 
     levels_idx: NDArray[np.integer]
@@ -933,7 +934,19 @@ def sample_pixels(
     lev, obs = channel_observations(stack, channel)
     P = lev.shape[0]
     L = stack.levels
-    ok = stack.usable & (np.count_nonzero(obs, axis=0) >= 2)
+    n_bins = 64
+    key_c = ("sampler bins", channel)
+    if key_c not in stack.cache:
+        # per population pixel (rows) and exposure, its value bin: bin b of exposure j is
+        # entry j * n_bins + b, a non-observation entry P * n_bins (probability 0); found once
+        # per stack for the fit's sample and the judging sample
+        bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.int32)
+        B = np.take(bin_of_level, lev.T)
+        B += np.arange(P, dtype=np.int32) * n_bins
+        B[~obs.T] = P * n_bins
+        stack.cache[key_c] = (np.ascontiguousarray(B), np.count_nonzero(obs, axis=0))
+    B, n_obs = stack.cache[key_c]
+    ok = stack.usable & (n_obs >= 2)
     if exclude_edges > 0 and stack.contrast is not None:
         vals = stack.contrast[ok]
         if vals.size:
@@ -944,21 +957,13 @@ def sample_pixels(
         return cand, np.zeros(0)
     if n_target is None:
         return cand, np.ones(cand.size)
-    n_bins = 64
-    bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.intp)
-    levc = lev[:, cand]
-    obsc = obs[:, cand]
-    # every exposure's bins at once: bin b of exposure j is entry j * n_bins + b, and a
-    # non-observation entry P * n_bins (probability 0); int32 keeps the passes narrow
-    bins = np.take(bin_of_level.astype(np.int32), levc)
-    bins += (np.arange(P, dtype=np.int32) * n_bins)[:, None]
-    bins[~obsc] = P * n_bins
+    bins = B[cand]  # (n, P), whole rows
     counts = np.bincount(bins.ravel(), minlength=P * n_bins + 1)[: P * n_bins]
     table = np.append(1.0 / np.maximum(counts, 1.0), 0.0)
-    p = table[bins].max(axis=0)
+    p = table[bins].max(axis=1)
     need = int(np.ceil((L + 1) / max(P - 1, 1))) + 1
     if max_observations is not None:
-        per_pixel = float(np.count_nonzero(obsc)) / cand.size
+        per_pixel = float(n_obs[cand].sum()) / cand.size
         n_target = min(int(n_target), int(max_observations / max(per_pixel, 1.0)))
     n_target = min(max(int(n_target), need), cand.size)
     key = rng.random(cand.size) / p

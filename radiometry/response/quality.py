@@ -93,9 +93,9 @@ def estimate_noise_codes(
     for j, im in enumerate(stack.images):
         # the 6x6 neighbourhood: M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
         buf = im.reshape(-1) if im.flags.c_contiguous else np.ascontiguousarray(im).reshape(-1)
-        raw = np.take(buf, flat)
+        raw = np.take(buf, flat[obs[sel, j]])  # the observations' neighbourhoods only
         flat36 = raw.reshape(-1, 36)
-        ok = obs[sel, j] & (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
+        ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
         # float32 is exact here: integer codes, sums of at most 16 of them times 4
         patch = raw[ok].astype(np.float32)
         c3 = patch[:, 1:4, 1:4].reshape(-1, 9)
