@@ -140,11 +140,14 @@ def reprojection_residuals(
     s = ww.sum(axis=1)
     n = obs.sum(axis=1)
     ok = (s > 0) & (n >= 2)
-    ww, zz, oo = ww[ok], z[ok], obs[ok]
+    if not ok.all():
+        ww, zz, oo, s, n = ww[ok], z[ok], obs[ok], s[ok], n[ok]
+    else:
+        zz, oo = z, obs
     lt = np.log(times_s)[None, :]
-    lnE = (ww * (lg[zz] - lt)).sum(axis=1) / s[ok]
+    lnE = (ww * (lg[zz] - lt)).sum(axis=1) / s
     pred = np.interp((lnE[:, None] + lt)[oo], lg, np.arange(g.size, dtype=np.float64))
-    nn = np.broadcast_to(n[ok][:, None], zz.shape)[oo]
+    nn = np.broadcast_to(n[:, None], zz.shape)[oo]
     return zz[oo] - pred, nn, zz[oo]
 
 
