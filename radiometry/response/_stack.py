@@ -578,8 +578,9 @@ def clip_histograms(
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
     also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
 
-    With ``partners`` (up to 256 levels), one joint histogram (OpenCV's ``calcHist``, with the
-    mask) per pair of consecutive frames and channel gives both: its margins are the frames'
+    With ``partners`` (up to 256 levels), one joint histogram per pair of consecutive frames
+    and channel gives both (the compiled kernel ``_histc``, all channels of a pair in one
+    pass, or OpenCV's ``calcHist`` with the mask): its margins are the frames'
     histograms, its rows the partner statistics; beyond 256 levels one histogram per frame and
     channel, and the partners where they are read (:func:`_top_partners`). The pixels are
     neither stacked nor copied.
@@ -607,11 +608,18 @@ def clip_histograms(
     # one joint histogram per pair of consecutive frames and channel: its margins are both
     # frames' histograms, its rows the partner statistics (one pass over each pair)
     partner = np.empty((3, P - 1, C, L))
-    for c in range(C):
-        for j in range(P - 1):
-            J = cv2.calcHist(
-                [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
-            ).astype(np.float64)
+    kernel = _hist_kernel() if L == 256 and planes[0].dtype == np.uint8 else None
+    for j in range(P - 1):
+        if kernel is not None:  # every channel of the pair in one pass
+            counts = np.zeros((C, L, L), np.int32)
+            kernel.joint_hist(planes[j + 1], planes[j], m8, C, counts)
+        for c in range(C):
+            if kernel is not None:
+                J = counts[c].astype(np.float64)
+            else:
+                J = cv2.calcHist(
+                    [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
+                ).astype(np.float64)
             rows = J.sum(axis=1)
             partner[0, j, c] = rows
             partner[1, j, c] = J @ v
@@ -620,6 +628,22 @@ def clip_histograms(
             if j == 0:
                 hist[0, c] = J.sum(axis=0)
     return hist, partner
+
+
+#: Use the compiled joint-histogram kernel when it was built (tests switch it off to compare).
+USE_EXTENSION = True
+
+
+def _hist_kernel() -> Any | None:
+    """The compiled kernel ``camoptics.radiometry.response._histc``, or ``None`` (not built at
+    install, or switched off by :data:`USE_EXTENSION`): OpenCV's calcHist counts the same."""
+    if not USE_EXTENSION:
+        return None
+    try:
+        from camoptics.radiometry.response import _histc
+    except ImportError:
+        return None
+    return _histc
 
 
 #: A pair of frames informs the partner test only when its longer frame holds at least this many

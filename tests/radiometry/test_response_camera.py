@@ -145,3 +145,32 @@ def test_black_pedestal_above_code_zero_is_found() -> None:
     # a dark scene piling up towards code 0 with no clip spike is no black level
     smooth = np.stack([[rng.poisson(5000.0 * np.exp(-k / 30.0) + 50)] for _ in range(3)])
     assert detect_clip_levels(smooth.astype(float), channels=("Y",)).black == (0,)
+
+
+@pytest.mark.parametrize("channels", [3, 1])
+def test_clip_histograms_match_opencv_and_direct_counts(channels: int, monkeypatch) -> None:
+    # the clip-level statistics from joint histograms (the compiled kernel when it is built,
+    # OpenCV's calcHist otherwise) against counts made here with numpy, with a mask: the same
+    # numbers exactly (counts, and sums of integer codes)
+    from camoptics.radiometry.response import _stack
+
+    imgs, _, _ = render(BRACKETS[1])
+    imgs = [im if channels == 3 else np.ascontiguousarray(im[..., 1]) for im in imgs]
+    mask = np.ones(imgs[0].shape[:2], bool)
+    mask[:40] = False
+    mask[:, ::7] = False
+    got = [_stack.clip_histograms(imgs, 8, 256, mask, partners=True)]
+    monkeypatch.setattr(_stack, "USE_EXTENSION", False)
+    got.append(_stack.clip_histograms(imgs, 8, 256, mask, partners=True))
+    lev = np.stack([im[mask].reshape(mask.sum(), channels) for im in imgs]).astype(np.intp)
+    P = len(imgs)
+    for hist, partner in got:
+        for j in range(P):
+            for c in range(channels):
+                np.testing.assert_array_equal(hist[j, c], np.bincount(lev[j, :, c], minlength=256))
+        for j in range(P - 1):
+            for c in range(channels):
+                k, v = lev[j + 1, :, c], lev[j, :, c].astype(np.float64)
+                np.testing.assert_array_equal(partner[0, j, c], np.bincount(k, minlength=256))
+                np.testing.assert_array_equal(partner[1, j, c], np.bincount(k, v, minlength=256))
+                np.testing.assert_array_equal(partner[2, j, c], np.bincount(k, v * v, minlength=256))

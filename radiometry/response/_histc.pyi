@@ -1,0 +1,3 @@
+from typing import Any
+
+def joint_hist(a: Any, b: Any, mask: Any | None, channels: int, out: Any) -> None: ...
