@@ -1,4 +1,6 @@
-/* Joint histograms of two 8-bit frames, every channel in one pass (see _stack.py clip_histograms).
+/* Histograms for the response calibration (see _stack.py): the joint histograms of two 8-bit
+ * frames, every channel in one pass (clip_histograms), and the value-stratified sampler's
+ * inclusion weights (sample_pixels).
  *
  * For interleaved 8-bit frames a and b of n pixels and C channels, and an optional 8-bit mask of
  * n pixels (0: the pixel does not count), adds 1 to out[c][a[i, c]][b[i, c]] for every counted
@@ -6,7 +8,9 @@
  * histograms and its rows the partner statistics of the clip-level detection.
  *
  * Why a kernel: OpenCV's calcHist makes one pass per channel (three over an RGB pair), and its
- * mask test costs a third more; here each pixel's 2C bytes are read once. The GIL is released.
+ * mask test costs a third more; here each pixel's 2C bytes are read once. The sampler's weights
+ * are two passes over the candidates' levels instead of numpy's six over int64 copies. The GIL
+ * is released.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -90,14 +94,106 @@ done:
     return result;
 }
 
+/* p[k] = max over exposures j where candidate k is observed of 1 / max(1, count of observed
+ * candidates of exposure j in k's value bin); bins (level * n_bins) / levels. */
+static void weights(const void *lev, int wide, const uint8_t *obs, const int64_t *cand, Py_ssize_t P,
+                    Py_ssize_t n, Py_ssize_t C, Py_ssize_t c, Py_ssize_t m, Py_ssize_t n_bins, Py_ssize_t levels,
+                    int64_t *counts, double *p)
+{
+    const uint8_t *l8 = (const uint8_t *)lev;
+    const uint16_t *l16 = (const uint16_t *)lev;
+#define LEVEL(j, i) (wide ? (Py_ssize_t)l16[((j) * n + (i)) * C + c] : (Py_ssize_t)l8[((j) * n + (i)) * C + c])
+    for (Py_ssize_t j = 0; j < P; j++) {
+        int64_t *cj = counts + j * n_bins;
+        const uint8_t *oj = obs + j * n;
+        for (Py_ssize_t k = 0; k < m; k++) {
+            const Py_ssize_t i = (Py_ssize_t)cand[k];
+            if (oj[i])
+                cj[LEVEL(j, i) * n_bins / levels]++;
+        }
+    }
+    for (Py_ssize_t k = 0; k < m; k++)
+        p[k] = 0.0;
+    for (Py_ssize_t j = 0; j < P; j++) {
+        const int64_t *cj = counts + j * n_bins;
+        const uint8_t *oj = obs + j * n;
+        for (Py_ssize_t k = 0; k < m; k++) {
+            const Py_ssize_t i = (Py_ssize_t)cand[k];
+            if (oj[i]) {
+                const int64_t ct = cj[LEVEL(j, i) * n_bins / levels];
+                const double t = 1.0 / (double)(ct > 1 ? ct : 1);
+                if (t > p[k])
+                    p[k] = t;
+            }
+        }
+    }
+#undef LEVEL
+}
+
+PyDoc_STRVAR(sampler_weights_doc,
+             "sampler_weights(levels, itemsize, obs, cand, P, n, C, c, n_bins, L, counts, p)\n\n"
+             "levels: a (P, n, C) C-contiguous uint8 (itemsize 1) or uint16 (2) buffer; obs: (P, n) bool;\n"
+             "cand: m int64 pixel indices in [0, n); counts: writable zeroed int64 (P x n_bins); p: writable\n"
+             "float64 (m). Fills counts with the observed candidates per exposure and value bin\n"
+             "(level * n_bins // L) of channel c, and p[k] with the largest 1 / max(1, count) over the\n"
+             "exposures where candidate k is observed (0 where none). Releases the GIL.");
+
+static PyObject *sampler_weights(PyObject *self, PyObject *args)
+{
+    Py_buffer lev, obs, cand, counts, p;
+    Py_ssize_t itemsize, P, n, C, c, n_bins, L;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*ny*y*nnnnnnw*w*", &lev, &itemsize, &obs, &cand, &P, &n, &C, &c, &n_bins, &L,
+                          &counts, &p))
+        return NULL;
+    {
+        const Py_ssize_t m = cand.len / (Py_ssize_t)sizeof(int64_t);
+        int bad = (itemsize != 1 && itemsize != 2) || P < 1 || n < 0 || C < 1 || c < 0 || c >= C || n_bins < 1 ||
+                  L < 1 || lev.len != P * n * C * itemsize || obs.len != P * n ||
+                  cand.len != m * (Py_ssize_t)sizeof(int64_t) ||
+                  counts.len != P * n_bins * (Py_ssize_t)sizeof(int64_t) || p.len != m * (Py_ssize_t)sizeof(double);
+        const int64_t *ck = (const int64_t *)cand.buf;
+        for (Py_ssize_t k = 0; k < m && !bad; k++)
+            bad = ck[k] < 0 || ck[k] >= n;
+        if (!bad) { /* every level below L (a level of L or more would index past the counts) */
+            for (Py_ssize_t e = 0; e < P * n * C && !bad; e++)
+                bad = (itemsize == 1 ? ((const uint8_t *)lev.buf)[e] : ((const uint16_t *)lev.buf)[e]) >= L;
+        }
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected (P, n, C) levels below L of itemsize 1 or 2, a (P, n) mask, candidate indices "
+                         "in [0, n), P x n_bins int64 counts and one float64 per candidate, got P %zd, n %zd, "
+                         "C %zd, c %zd, itemsize %zd, n_bins %zd, L %zd and %zd, %zd, %zd, %zd, %zd bytes",
+                         P, n, C, c, itemsize, n_bins, L, lev.len, obs.len, cand.len, counts.len, p.len);
+            goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        weights(lev.buf, itemsize == 2, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins, L,
+                (int64_t *)counts.buf, (double *)p.buf);
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&lev);
+    PyBuffer_Release(&obs);
+    PyBuffer_Release(&cand);
+    PyBuffer_Release(&counts);
+    PyBuffer_Release(&p);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"joint_hist", joint_hist, METH_VARARGS, joint_hist_doc},
+    {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "camoptics.radiometry.response._histc",
-    "Joint histograms of two 8-bit frames, every channel in one pass (see _stack.py).", -1, methods,
+    "Histograms for the response calibration: joint frame histograms, sampler weights (see _stack.py).", -1,
+    methods,
     NULL, NULL, NULL, NULL,
 };
 

@@ -959,17 +959,10 @@ def sample_pixels(
     P = lev.shape[0]
     L = stack.levels
     n_bins = 64
-    key_c = ("sampler bins", channel)
-    if key_c not in stack.cache:
-        # per population pixel (rows) and exposure, its value bin: bin b of exposure j is
-        # entry j * n_bins + b, a non-observation entry P * n_bins (probability 0); found once
-        # per stack for the fit's sample and the judging sample
-        bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.int32)
-        B = np.take(bin_of_level, lev.T)
-        B += np.arange(P, dtype=np.int32) * n_bins
-        B[~obs.T] = P * n_bins
-        stack.cache[key_c] = (np.ascontiguousarray(B), np.count_nonzero(obs, axis=0))
-    B, n_obs = stack.cache[key_c]
+    key_n = ("observations per pixel", channel)
+    if key_n not in stack.cache:
+        stack.cache[key_n] = np.count_nonzero(obs, axis=0)
+    n_obs = stack.cache[key_n]
     ok = stack.usable & (n_obs >= 2)
     if exclude_edges > 0 and stack.contrast is not None:
         vals = stack.contrast[ok]
@@ -981,10 +974,7 @@ def sample_pixels(
         return cand, np.zeros(0)
     if n_target is None:
         return cand, np.ones(cand.size)
-    bins = B[cand]  # (n, P), whole rows
-    counts = np.bincount(bins.ravel(), minlength=P * n_bins + 1)[: P * n_bins]
-    table = np.append(1.0 / np.maximum(counts, 1.0), 0.0)
-    p = table[bins].max(axis=1)
+    p = _inclusion_weights(stack, channel, obs, cand, n_bins)
     need = int(np.ceil((L + 1) / max(P - 1, 1))) + 1
     if max_observations is not None:
         per_pixel = float(n_obs[cand].sum()) / cand.size
@@ -1002,6 +992,43 @@ def sample_pixels(
     srt = np.argsort(cand[pick])
     dw = 1.0 / incl[srt]
     return cand[pick][srt], dw / dw.mean()
+
+
+def _inclusion_weights(
+    stack: Stack, channel: int, obs: NDArray[np.bool_], cand: NDArray[np.intp], n_bins: int
+) -> NDArray[np.float64]:
+    """``max_j 1 / n_jb`` over the exposures ``j`` where each candidate is observed (0: none).
+
+    ``n_jb`` counts the observed candidates of exposure ``j`` in value bin ``b`` (64 bins of
+    levels). In the compiled kernel when it is built (two passes over the candidates' levels),
+    else in numpy from value bins found once per stack; the same numbers either way.
+    """
+    lev_all = stack.levels_idx
+    P, n, C = lev_all.shape
+    L = stack.levels
+    kernel = _hist_kernel()
+    if kernel is not None and lev_all.dtype in (np.uint8, np.uint16) and lev_all.flags.c_contiguous:
+        counts = np.zeros((P, n_bins), np.int64)
+        p = np.empty(cand.size)
+        kernel.sampler_weights(
+            lev_all, lev_all.dtype.itemsize, np.ascontiguousarray(obs), cand.astype(np.int64),
+            P, n, C, channel, n_bins, L, counts, p,
+        )
+        return p
+    key_c = ("sampler bins", channel)
+    if key_c not in stack.cache:
+        # per population pixel (rows) and exposure, its value bin: bin b of exposure j is
+        # entry j * n_bins + b, a non-observation entry P * n_bins (probability 0)
+        bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.int32)
+        B = np.take(bin_of_level, lev_all[:, :, channel].T)
+        B += np.arange(P, dtype=np.int32) * n_bins
+        B[~obs.T] = P * n_bins
+        stack.cache[key_c] = np.ascontiguousarray(B)
+    bins = stack.cache[key_c][cand]  # (m, P), whole rows
+    counts = np.bincount(bins.ravel(), minlength=P * n_bins + 1)[: P * n_bins]
+    table = np.append(1.0 / np.maximum(counts, 1.0), 0.0)
+    p: NDArray[np.float64] = table[bins].max(axis=1)
+    return p
 
 
 def sample_matrix(

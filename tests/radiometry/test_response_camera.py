@@ -174,3 +174,22 @@ def test_clip_histograms_match_opencv_and_direct_counts(channels: int, monkeypat
                 np.testing.assert_array_equal(partner[0, j, c], np.bincount(k, minlength=256))
                 np.testing.assert_array_equal(partner[1, j, c], np.bincount(k, v, minlength=256))
                 np.testing.assert_array_equal(partner[2, j, c], np.bincount(k, v * v, minlength=256))
+
+
+def test_sampler_weights_same_with_and_without_the_kernel(monkeypatch) -> None:
+    # the value-stratified sampler's inclusion weights from the compiled kernel and from numpy:
+    # the same sample pixels and design weights, exactly
+    from camoptics.radiometry.response import _stack
+
+    imgs, times, _ = render(BRACKETS[3])
+    out = []
+    for ext in (True, False):
+        monkeypatch.setattr(_stack, "USE_EXTENSION", ext)
+        st = _stack.prepare_stack(imgs, times, population=20000, rng=np.random.default_rng(0))
+        out.append([
+            _stack.sample_pixels(st, c, n, rng=np.random.default_rng(c), exclude_edges=e)
+            for c in range(3) for n, e in ((5000, 0.25), (2000, 0.0))
+        ])
+    for (i1, w1), (i2, w2) in zip(*out, strict=True):
+        np.testing.assert_array_equal(i1, i2)
+        np.testing.assert_array_equal(w1, w2)
