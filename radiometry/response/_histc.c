@@ -95,40 +95,45 @@ done:
 }
 
 /* p[k] = max over exposures j where candidate k is observed of 1 / max(1, count of observed
- * candidates of exposure j in k's value bin); bins (level * n_bins) / levels. */
-static void weights(const void *lev, int wide, const uint8_t *obs, const int64_t *cand, Py_ssize_t P,
-                    Py_ssize_t n, Py_ssize_t C, Py_ssize_t c, Py_ssize_t m, Py_ssize_t n_bins, Py_ssize_t levels,
-                    int64_t *counts, double *p)
-{
-    const uint8_t *l8 = (const uint8_t *)lev;
-    const uint16_t *l16 = (const uint16_t *)lev;
-#define LEVEL(j, i) (wide ? (Py_ssize_t)l16[((j) * n + (i)) * C + c] : (Py_ssize_t)l8[((j) * n + (i)) * C + c])
-    for (Py_ssize_t j = 0; j < P; j++) {
-        int64_t *cj = counts + j * n_bins;
-        const uint8_t *oj = obs + j * n;
-        for (Py_ssize_t k = 0; k < m; k++) {
-            const Py_ssize_t i = (Py_ssize_t)cand[k];
-            if (oj[i])
-                cj[LEVEL(j, i) * n_bins / levels]++;
-        }
+ * candidates of exposure j in k's value bin); bin_of[level] = level * n_bins / L, clamped to
+ * the last bin (a level of L or more, which the caller never passes, cannot index past the
+ * counts), looked up rather than divided (a 64-bit division per sample cost more than the rest). */
+#define WEIGHTS(NAME, T)                                                                                       \
+    static void NAME(const T *lev, const uint8_t *obs, const int64_t *cand, Py_ssize_t P, Py_ssize_t n,        \
+                     Py_ssize_t C, Py_ssize_t c, Py_ssize_t m, Py_ssize_t n_bins,                             \
+                     int64_t *counts, double *p, int64_t *part, double *inv, const int32_t *bin_of)            \
+    {                                                                                                          \
+        for (Py_ssize_t k = 0; k < m; k++)                                                                     \
+            p[k] = 0.0;                                                                                        \
+        for (Py_ssize_t j = 0; j < P; j++) {                                                                   \
+            const uint8_t *oj = obs + j * n;                                                                   \
+            const T *lj = lev + j * n * C + c;                                                                 \
+            /* four partial counts, by candidate k mod 4: neighbours share a bin, and one counter      \
+             * would make each increment wait for the previous one */                                          \
+            for (Py_ssize_t e = 0; e < 4 * n_bins; e++)                                                        \
+                part[e] = 0;                                                                                   \
+            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
+                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
+                const Py_ssize_t b = bin_of[lj[i * C]];                                                        \
+                part[(k & 3) * n_bins + b] += oj[i] != 0;                                                      \
+            }                                                                                                  \
+            int64_t *cj = counts + j * n_bins;                                                                 \
+            for (Py_ssize_t b = 0; b < n_bins; b++) {                                                          \
+                cj[b] = part[b] + part[n_bins + b] + part[2 * n_bins + b] + part[3 * n_bins + b];              \
+                inv[b] = 1.0 / (double)(cj[b] > 1 ? cj[b] : 1);                                                \
+            }                                                                                                  \
+            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
+                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
+                const Py_ssize_t b = bin_of[lj[i * C]];                                                        \
+                const double t = oj[i] ? inv[b] : 0.0;                                                         \
+                if (t > p[k])                                                                                  \
+                    p[k] = t;                                                                                  \
+            }                                                                                                  \
+        }                                                                                                      \
     }
-    for (Py_ssize_t k = 0; k < m; k++)
-        p[k] = 0.0;
-    for (Py_ssize_t j = 0; j < P; j++) {
-        const int64_t *cj = counts + j * n_bins;
-        const uint8_t *oj = obs + j * n;
-        for (Py_ssize_t k = 0; k < m; k++) {
-            const Py_ssize_t i = (Py_ssize_t)cand[k];
-            if (oj[i]) {
-                const int64_t ct = cj[LEVEL(j, i) * n_bins / levels];
-                const double t = 1.0 / (double)(ct > 1 ? ct : 1);
-                if (t > p[k])
-                    p[k] = t;
-            }
-        }
-    }
-#undef LEVEL
-}
+WEIGHTS(weights8, uint8_t)
+WEIGHTS(weights16, uint16_t)
+#undef WEIGHTS
 
 PyDoc_STRVAR(sampler_weights_doc,
              "sampler_weights(levels, itemsize, obs, cand, P, n, C, c, n_bins, L, counts, p)\n\n"
@@ -156,22 +161,40 @@ static PyObject *sampler_weights(PyObject *self, PyObject *args)
         const int64_t *ck = (const int64_t *)cand.buf;
         for (Py_ssize_t k = 0; k < m && !bad; k++)
             bad = ck[k] < 0 || ck[k] >= n;
-        if (!bad) { /* every level below L (a level of L or more would index past the counts) */
-            for (Py_ssize_t e = 0; e < P * n * C && !bad; e++)
-                bad = (itemsize == 1 ? ((const uint8_t *)lev.buf)[e] : ((const uint16_t *)lev.buf)[e]) >= L;
-        }
         if (bad) {
             PyErr_Format(PyExc_ValueError,
-                         "expected (P, n, C) levels below L of itemsize 1 or 2, a (P, n) mask, candidate indices "
+                         "expected (P, n, C) levels of itemsize 1 or 2, a (P, n) mask, candidate indices "
                          "in [0, n), P x n_bins int64 counts and one float64 per candidate, got P %zd, n %zd, "
                          "C %zd, c %zd, itemsize %zd, n_bins %zd, L %zd and %zd, %zd, %zd, %zd, %zd bytes",
                          P, n, C, c, itemsize, n_bins, L, lev.len, obs.len, cand.len, counts.len, p.len);
             goto done;
         }
+        const Py_ssize_t n_codes = itemsize == 1 ? 256 : 65536;
+        int64_t *part = (int64_t *)PyMem_RawMalloc((size_t)(4 * n_bins) * sizeof(int64_t));
+        double *inv = (double *)PyMem_RawMalloc((size_t)n_bins * sizeof(double));
+        int32_t *bin_of = (int32_t *)PyMem_RawMalloc((size_t)n_codes * sizeof(int32_t));
+        if (!part || !inv || !bin_of) {
+            PyMem_RawFree(part);
+            PyMem_RawFree(inv);
+            PyMem_RawFree(bin_of);
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (Py_ssize_t v = 0; v < n_codes; v++) {
+            const Py_ssize_t b = v * n_bins / L;
+            bin_of[v] = (int32_t)(b < n_bins ? b : n_bins - 1);
+        }
         Py_BEGIN_ALLOW_THREADS
-        weights(lev.buf, itemsize == 2, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins, L,
-                (int64_t *)counts.buf, (double *)p.buf);
+        if (itemsize == 1)
+            weights8((const uint8_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
+                     (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of);
+        else
+            weights16((const uint16_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
+                      (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of);
         Py_END_ALLOW_THREADS
+        PyMem_RawFree(part);
+        PyMem_RawFree(inv);
+        PyMem_RawFree(bin_of);
     }
     Py_INCREF(Py_None);
     result = Py_None;
