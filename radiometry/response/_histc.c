@@ -1,6 +1,7 @@
 /* Histograms for the response calibration (see _stack.py): the joint histograms of two 8-bit
- * frames, every channel in one pass (clip_histograms), and the value-stratified sampler's
- * inclusion weights (sample_pixels).
+ * frames, every channel in one pass (clip_histograms), the value-stratified sampler's
+ * inclusion weights (sample_pixels), and the pair products of Debevec's reduced normal
+ * equations (debevec1997.reduced_normal_equations: a weighted 2-D histogram of level pairs).
  *
  * For interleaved 8-bit frames a and b of n pixels and C channels, and an optional 8-bit mask of
  * n pixels (0: the pixel does not count), adds 1 to out[c][a[i, c]][b[i, c]] for every counted
@@ -207,7 +208,66 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(pair_products_doc,
+             "pair_products(rows, cols, vals, inv_s, P, L, out)\n\n"
+             "For observations listed pixel by pixel (rows: int64 pixel of each, non-decreasing; cols:\n"
+             "int64 level in [0, L); vals, inv_s: float64 weight and 1 / its pixel's total weight), add\n"
+             "vals[e] * vals[e + d] * inv_s[e] to out[cols[e] * L + cols[e + d]] (out: writable float64\n"
+             "L x L) for every pair e, e + d of one pixel, d = 1 .. P - 1 in that order (the order of\n"
+             "Debevec's reduced normal equations in numpy, so the sums are the same). Releases the GIL.");
+
+static PyObject *pair_products(PyObject *self, PyObject *args)
+{
+    Py_buffer rows, cols, vals, inv_s, out;
+    Py_ssize_t P, L;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*nnw*", &rows, &cols, &vals, &inv_s, &P, &L, &out))
+        return NULL;
+    {
+        const Py_ssize_t m = rows.len / (Py_ssize_t)sizeof(int64_t);
+        const int64_t *r = (const int64_t *)rows.buf, *k = (const int64_t *)cols.buf;
+        int bad = P < 1 || L < 1 || rows.len != m * (Py_ssize_t)sizeof(int64_t) || cols.len != rows.len ||
+                  vals.len != m * (Py_ssize_t)sizeof(double) || inv_s.len != vals.len ||
+                  out.len != L * L * (Py_ssize_t)sizeof(double);
+        for (Py_ssize_t e = 0; e < m && !bad; e++)
+            bad = k[e] < 0 || k[e] >= L || (e > 0 && r[e] < r[e - 1]);
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected m int64 rows (non-decreasing) and levels in [0, %zd), m float64 weights and "
+                         "inverse totals and a %zd x %zd float64 table, got %zd, %zd, %zd, %zd and %zd bytes",
+                         L, L, L, rows.len, cols.len, vals.len, inv_s.len, out.len);
+            goto done;
+        }
+        const double *v = (const double *)vals.buf, *is = (const double *)inv_s.buf;
+        double *o = (double *)out.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t d = 1; d < P; d++) {
+            int any = 0;
+            for (Py_ssize_t e = 0; e + d < m; e++) {
+                if (r[e] != r[e + d])
+                    continue;
+                o[k[e] * L + k[e + d]] += v[e] * v[e + d] * is[e];
+                any = 1;
+            }
+            if (!any)
+                break;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&cols);
+    PyBuffer_Release(&vals);
+    PyBuffer_Release(&inv_s);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
     {"joint_hist", joint_hist, METH_VARARGS, joint_hist_doc},
     {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},
     {NULL, NULL, 0, NULL},

@@ -42,6 +42,7 @@ __all__ = [
     "level_positions",
     "observation_mask",
     "prepare_stack",
+    "response_kernel",
     "sample_matrix",
     "sample_pixels",
 ]
@@ -608,7 +609,7 @@ def clip_histograms(
     # one joint histogram per pair of consecutive frames and channel: its margins are both
     # frames' histograms, its rows the partner statistics (one pass over each pair)
     partner = np.empty((3, P - 1, C, L))
-    kernel = _hist_kernel() if L == 256 and planes[0].dtype == np.uint8 else None
+    kernel = response_kernel() if L == 256 and planes[0].dtype == np.uint8 else None
     for j in range(P - 1):
         if kernel is not None:  # every channel of the pair in one pass
             counts = np.zeros((C, L, L), np.int32)
@@ -630,13 +631,13 @@ def clip_histograms(
     return hist, partner
 
 
-#: Use the compiled joint-histogram kernel when it was built (tests switch it off to compare).
+#: Use the compiled kernels when they were built (tests switch them off to compare).
 USE_EXTENSION = True
 
 
-def _hist_kernel() -> Any | None:
-    """The compiled kernel ``camoptics.radiometry.response._histc``, or ``None`` (not built at
-    install, or switched off by :data:`USE_EXTENSION`): OpenCV's calcHist counts the same."""
+def response_kernel() -> Any | None:
+    """The compiled kernels ``camoptics.radiometry.response._histc``, or ``None`` (not built at
+    install, or switched off by :data:`USE_EXTENSION`): numpy and OpenCV compute the same."""
     if not USE_EXTENSION:
         return None
     try:
@@ -1006,7 +1007,7 @@ def _inclusion_weights(
     lev_all = stack.levels_idx
     P, n, C = lev_all.shape
     L = stack.levels
-    kernel = _hist_kernel()
+    kernel = response_kernel()
     if kernel is not None and lev_all.dtype in (np.uint8, np.uint16) and lev_all.flags.c_contiguous:
         counts = np.zeros((P, n_bins), np.int64)
         p = np.empty(cand.size)

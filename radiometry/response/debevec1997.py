@@ -58,6 +58,7 @@ from camoptics.radiometry.response._stack import (
     channel_sample,
     code_weights,
     prepare_stack,
+    response_kernel,
 )
 from camoptics.radiometry.response.curve import ResponseCurve, normalize_inverse_response
 from camoptics.radiometry.response.quality import (
@@ -114,23 +115,7 @@ def reduced_normal_equations(
     cols = z[rows, cols_j]
     vals = a[rows, cols_j]
     inv_s = 1.0 / s[rows]
-    # sum_i a_i a_i^T / s_i: the pairs of observations of one pixel, found as entries d apart
-    # in the pixel-ordered list (one bincount on L*L; no work on non-observations)
-    flat_parts, w_parts = [], []
-    for d in range(1, z.shape[1]):
-        e = np.flatnonzero(rows[:-d] == rows[d:])
-        if e.size == 0:
-            break
-        flat_parts.append(cols[e] * L + cols[e + d])
-        w_parts.append(vals[e] * vals[e + d] * inv_s[e])
-    # casts: numpy's stubs type bincount as intp, also with float weights (then it returns float64)
-    M: NDArray[np.float64]
-    if flat_parts:
-        M = cast("NDArray[np.float64]", np.bincount(
-            np.concatenate(flat_parts), weights=np.concatenate(w_parts), minlength=L * L
-        ).reshape(L, L))
-    else:
-        M = np.zeros((L, L))
+    M = _pair_matrix(rows, cols, vals, inv_s, z.shape[1], L)
     # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
     diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
     H = M + M.T
@@ -144,6 +129,39 @@ def reduced_normal_equations(
     ))
     K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s))
     return H, c, float(vals.sum()), K
+
+
+def _pair_matrix(
+    rows: NDArray[np.intp], cols: NDArray[np.intp], vals: NDArray[np.float64],
+    inv_s: NDArray[np.float64], P: int, L: int,
+) -> NDArray[np.float64]:
+    """``sum_i a_i a_i^T / s_i`` over the pairs of different observations of each pixel.
+
+    The pairs are entries ``d`` apart in the pixel-ordered list of observations: one bincount
+    on ``L * L`` (no work on non-observations), or the same sums in the same order in the
+    compiled kernel (``camoptics.radiometry.response._histc``, when it was built).
+    """
+    kernel = response_kernel()
+    if kernel is not None:
+        M = np.zeros((L, L))
+        kernel.pair_products(
+            rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals, np.float64),
+            np.ascontiguousarray(inv_s, np.float64), P, L, M,
+        )
+        return M
+    flat_parts, w_parts = [], []
+    for d in range(1, P):
+        e = np.flatnonzero(rows[:-d] == rows[d:])
+        if e.size == 0:
+            break
+        flat_parts.append(cols[e] * L + cols[e + d])
+        w_parts.append(vals[e] * vals[e + d] * inv_s[e])
+    if not flat_parts:
+        return np.zeros((L, L))
+    # cast: numpy's stubs type bincount as intp, also with float weights (then it returns float64)
+    return cast("NDArray[np.float64]", np.bincount(
+        np.concatenate(flat_parts), weights=np.concatenate(w_parts), minlength=L * L
+    ).reshape(L, L))
 
 
 def smoothness_matrix(L: int, w: NDArray[np.float64]) -> NDArray[np.float64]:

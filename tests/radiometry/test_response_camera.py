@@ -193,3 +193,20 @@ def test_sampler_weights_same_with_and_without_the_kernel(monkeypatch) -> None:
     for (i1, w1), (i2, w2) in zip(*out, strict=True):
         np.testing.assert_array_equal(i1, i2)
         np.testing.assert_array_equal(w1, w2)
+
+
+def test_reduced_normal_equations_same_with_and_without_the_kernel(monkeypatch) -> None:
+    # Debevec's reduced normal equations: the compiled pair products and numpy's bincount sum
+    # the same terms in the same order, so the systems (and curves) are identical
+    from camoptics.radiometry.response import _stack, debevec1997
+
+    imgs, times, _ = render(BRACKETS[4])
+    st = _stack.prepare_stack(imgs, times, population=20000, rng=np.random.default_rng(0))
+    z, obs, dw, _ = _stack.channel_sample(st, 1, 3000, np.random.default_rng(1), 0.25)
+    a = (_stack.code_weights(st.clip, 256)[1][z] * obs) ** 2 * dw[:, None]
+    out = []
+    for ext in (True, False):
+        monkeypatch.setattr(_stack, "USE_EXTENSION", ext)
+        out.append(debevec1997.reduced_normal_equations(z, a, np.log(st.times_s), 256))
+    for x, y in zip(*out, strict=True):
+        np.testing.assert_array_equal(x, y)
