@@ -21,33 +21,18 @@
 static void count(const uint8_t *a, const uint8_t *b, const uint8_t *m, Py_ssize_t n, Py_ssize_t C, int32_t *out)
 {
     const Py_ssize_t plane = 256 * 256;
-    if (C == 3) { /* the common case, unrolled */
-        int32_t *o0 = out, *o1 = out + plane, *o2 = out + 2 * plane;
+    /* one channel at a time: its 256 KB table stays in L2 (all three at once spill to L3, and
+     * the increments then wait on it); the frames are read sequentially, C bytes apart */
+    for (Py_ssize_t c = 0; c < C; c++) {
+        int32_t *oc = out + c * plane;
+        const uint8_t *pa = a + c, *pb = b + c;
         if (!m) {
-            for (Py_ssize_t i = 0; i < n; i++) {
-                const uint8_t *pa = a + 3 * i, *pb = b + 3 * i;
-                o0[(pa[0] << 8) | pb[0]]++;
-                o1[(pa[1] << 8) | pb[1]]++;
-                o2[(pa[2] << 8) | pb[2]]++;
-            }
-            return;
+            for (Py_ssize_t i = 0; i < n; i++)
+                oc[(pa[C * i] << 8) | pb[C * i]]++;
+        } else {
+            for (Py_ssize_t i = 0; i < n; i++)
+                oc[(pa[C * i] << 8) | pb[C * i]] += m[i] != 0; /* no branch at the mask's edges */
         }
-        for (Py_ssize_t i = 0; i < n; i++) {
-            /* a masked-out pixel adds 0 (no branch to mispredict at the mask's edges) */
-            const int32_t inc = m[i] != 0;
-            const uint8_t *pa = a + 3 * i, *pb = b + 3 * i;
-            o0[(pa[0] << 8) | pb[0]] += inc;
-            o1[(pa[1] << 8) | pb[1]] += inc;
-            o2[(pa[2] << 8) | pb[2]] += inc;
-        }
-        return;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (m && !m[i])
-            continue;
-        const uint8_t *pa = a + C * i, *pb = b + C * i;
-        for (Py_ssize_t c = 0; c < C; c++)
-            out[c * plane + ((pa[c] << 8) | pb[c])]++;
     }
 }
 
