@@ -19,12 +19,27 @@ defaults: 1000 Grossberg samples, dense least squares) takes 10-100 s a bracket 
 so it runs once, only on two renders and the real sets, and only where it is installed (it is an
 optional benchmark dependency: ``pip install colour-hdri``).
 
-Where our time goes (cProfile of the default Debevec call on memorial, 16 frames, 2 cores):
-the population of pixels and the clip histograms ~15 %, the sampler ~20 %, the exact reduced
-normal equations (one bincount over the pairs of each sample pixel's observations) ~35 %, the
-solve (one 255 x 255 Cholesky per channel, one BLAS thread) ~5 %, the quality figures (noise
-estimate at 600 pixels, re-projection of 2000) ~20 %. OpenCV's CalibrateDebevec spends its time
-in a dense SVD of a (70 P + 257) x (256 + 70) system per channel.
+Where our time goes. Before (cProfile of the default Debevec call on memorial, 16 frames of
+512 x 768, 0.54 s a call): the clip-level detection 62 % (the clip histograms stacked every frame
+at full resolution, masked and copied, 0.27 s, then 135 bincounts for the partner statistics,
+0.15 s), the sampler 12 % (six runs over the 24,576-pixel population, one bincount per exposure
+on F-ordered copies), the noise estimate 11 % (fancy-indexed 6 x 6 patches of all 16 frames),
+the solves 7 % (the smoothness matrix through scipy.sparse, scipy.linalg.solve's checks), the
+quality figures 7 %. What changed (every curve the same, bit for bit, on the six renders and the
+three real sets): the clip histograms come from one joint histogram per pair of consecutive
+frames (its margins are the frames' histograms, its rows the partner statistics), counted for
+every channel of a pair in one pass by a small optional C kernel (radiometry/response/_histc.c;
+OpenCV's calcHist otherwise); the sampler's inclusion weights and Debevec's pair products
+(a weighted 2-D histogram of level pairs) are in the same kernel; the observation masks are
+found once per stack; the noise estimate gathers only the observations' neighbourhoods by one
+flat take per frame; the partner test's line is a closed form; the gauge-fixed solve is one
+LAPACK dposv on a copy made once. After (memorial, ~0.12 s a call on the loaded machine): the
+clip histograms ~22 % (15 pair passes over 393k pixels, ~1.3 ms each: the increments are
+latency-bound), the solve ~21 %, the sampler ~11 %, the noise estimate ~11 %, the quality
+figures and the judging sample ~16 %, the errors-in-variables correction ~5 %, the clip
+detection itself ~5 %, the population copy ~4 %. OpenCV's
+CalibrateDebevec spends its time in a dense SVD of a (70 P + 257) x (256 + 70) system per
+channel, so its cost grows with the frames as ours does.
 
 Real brackets are read from ../shared/data/hdr (``CAMOPTICS_SHARED_DATA`` overrides) and
 skipped when absent.
