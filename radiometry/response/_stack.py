@@ -1009,13 +1009,12 @@ def _inclusion_weights(
     L = stack.levels
     kernel = response_kernel()
     if kernel is not None and lev_all.dtype in (np.uint8, np.uint16) and lev_all.flags.c_contiguous:
-        counts = np.zeros((P, n_bins), np.int64)
-        p = np.empty(cand.size)
+        out = np.empty(cand.size)
         kernel.sampler_weights(
             lev_all, lev_all.dtype.itemsize, np.ascontiguousarray(obs), cand.astype(np.int64),
-            P, n, C, channel, n_bins, L, counts, p,
+            P, n, C, channel, n_bins, L, np.zeros((P, n_bins), np.int64), out,
         )
-        return p
+        return out
     key_c = ("sampler bins", channel)
     if key_c not in stack.cache:
         # per population pixel (rows) and exposure, its value bin: bin b of exposure j is
