@@ -49,7 +49,7 @@ from typing import Any, cast
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
+import scipy.linalg.lapack
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import nnls
 
@@ -58,6 +58,7 @@ from camoptics.radiometry.response._stack import (
     channel_sample,
     code_weights,
     prepare_stack,
+    response_kernel,
 )
 from camoptics.radiometry.response.curve import ResponseCurve, normalize_inverse_response
 from camoptics.radiometry.response.quality import (
@@ -107,32 +108,18 @@ def reduced_normal_equations(
     """
     s = a.sum(axis=1)
     keep = s > 0
-    z, a, s = z[keep], a[keep], s[keep]
+    if not keep.all():
+        z, a, s = z[keep], a[keep], s[keep]
     nz = a > 0
     rows, cols_j = np.nonzero(nz)  # observations, pixel by pixel
     cols = z[rows, cols_j]
     vals = a[rows, cols_j]
     inv_s = 1.0 / s[rows]
-    # sum_i a_i a_i^T / s_i: the pairs of observations of one pixel, found as entries d apart
-    # in the pixel-ordered list (one bincount on L*L; no work on non-observations)
-    flat_parts, w_parts = [], []
-    for d in range(1, z.shape[1]):
-        e = np.flatnonzero(rows[:-d] == rows[d:])
-        if e.size == 0:
-            break
-        flat_parts.append(cols[e] * L + cols[e + d])
-        w_parts.append(vals[e] * vals[e + d] * inv_s[e])
-    # casts: numpy's stubs type bincount as intp, also with float weights (then it returns float64)
-    M: NDArray[np.float64]
-    if flat_parts:
-        M = cast("NDArray[np.float64]", np.bincount(
-            np.concatenate(flat_parts), weights=np.concatenate(w_parts), minlength=L * L
-        ).reshape(L, L))
-    else:
-        M = np.zeros((L, L))
+    M = _pair_matrix(rows, cols, vals, inv_s, z.shape[1], L)
     # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
     diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
-    H = -(M + M.T)
+    H = M + M.T
+    np.negative(H, out=H)
     H[np.diag_indices(L)] += diag
     ab = a * log_t[None, :]
     abs_ = ab.sum(axis=1)
@@ -144,6 +131,39 @@ def reduced_normal_equations(
     return H, c, float(vals.sum()), K
 
 
+def _pair_matrix(
+    rows: NDArray[np.intp], cols: NDArray[np.intp], vals: NDArray[np.float64],
+    inv_s: NDArray[np.float64], P: int, L: int,
+) -> NDArray[np.float64]:
+    """``sum_i a_i a_i^T / s_i`` over the pairs of different observations of each pixel.
+
+    The pairs are entries ``d`` apart in the pixel-ordered list of observations: one bincount
+    on ``L * L`` (no work on non-observations), or the same sums in the same order in the
+    compiled kernel (``camoptics.radiometry.response._histc``, when it was built).
+    """
+    kernel = response_kernel()
+    if kernel is not None:
+        M = np.zeros((L, L))
+        kernel.pair_products(
+            rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals, np.float64),
+            np.ascontiguousarray(inv_s, np.float64), P, L, M,
+        )
+        return M
+    flat_parts, w_parts = [], []
+    for d in range(1, P):
+        e = np.flatnonzero(rows[:-d] == rows[d:])
+        if e.size == 0:
+            break
+        flat_parts.append(cols[e] * L + cols[e + d])
+        w_parts.append(vals[e] * vals[e + d] * inv_s[e])
+    if not flat_parts:
+        return np.zeros((L, L))
+    # cast: numpy's stubs type bincount as intp, also with float weights (then it returns float64)
+    return cast("NDArray[np.float64]", np.bincount(
+        np.concatenate(flat_parts), weights=np.concatenate(w_parts), minlength=L * L
+    ).reshape(L, L))
+
+
 def smoothness_matrix(L: int, w: NDArray[np.float64]) -> NDArray[np.float64]:
     """``D2^T diag(w^2) D2``: weighted second differences at levels 1..L-2 (eq. 3 of [1]).
 
@@ -151,8 +171,15 @@ def smoothness_matrix(L: int, w: NDArray[np.float64]) -> NDArray[np.float64]:
     still smooth (they are then extrapolated from the fitted range, linearly in ``g``).
     """
     ws = np.maximum(w[1:-1], SMOOTH_FLOOR * float(w.max()))
-    D2 = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(L - 2, L))
-    return (D2.T @ sp.diags(ws**2) @ D2).toarray()
+    q = ws**2
+    stencil = (1.0, -2.0, 1.0)
+    out = np.zeros((L, L))
+    r = np.arange(L - 2)
+    # the pentadiagonal product, stencil pair by stencil pair (rows r of D2 touch r..r+2)
+    for i, ci in enumerate(stencil):
+        for j, cj in enumerate(stencil):
+            out[r + i, r + j] += (ci * cj) * q
+    return out
 
 
 def _lam2(kappa: float, total: float, w: NDArray[np.float64], L: int) -> float:
@@ -162,14 +189,24 @@ def _lam2(kappa: float, total: float, w: NDArray[np.float64], L: int) -> float:
 
 def _solve_free(H: NDArray[np.float64], c: NDArray[np.float64], mid: int) -> NDArray[np.float64]:
     """Minimiser of ``g^T H g - 2 c^T g`` with ``g(mid) = 0`` (drop that row and column)."""
-    keep = np.r_[0:mid, mid + 1 : H.shape[0]]
-    Hk = H[np.ix_(keep, keep)]
-    ridge = 1e-10 * float(np.trace(Hk)) / Hk.shape[0]
-    Hk[np.diag_indices_from(Hk)] += ridge
-    gk = scipy.linalg.solve(Hk, c[keep], assume_a="pos", check_finite=False)
-    g = np.zeros(H.shape[0])
-    g[keep] = gk
-    return g
+    n = H.shape[0] - 1
+
+    def without_mid() -> NDArray[np.float64]:
+        Hk = np.empty((n, n), order="F")  # one copy without row and column mid, for LAPACK
+        Hk[:mid, :mid] = H[:mid, :mid]
+        Hk[:mid, mid:] = H[:mid, mid + 1 :]
+        Hk[mid:, :mid] = H[mid + 1 :, :mid]
+        Hk[mid:, mid:] = H[mid + 1 :, mid + 1 :]
+        Hk[np.diag_indices_from(Hk)] += 1e-10 * float(np.trace(Hk)) / n
+        return Hk
+
+    ck = np.delete(c, mid)
+    # one LAPACK call (Cholesky factor and solve): scipy.linalg.solve's checks cost more than
+    # the 255 x 255 factorisation itself
+    _, gk, info = scipy.linalg.lapack.dposv(without_mid(), ck, overwrite_a=1)
+    if info != 0:  # not positive definite to working precision: LU with partial pivoting
+        gk = scipy.linalg.solve(without_mid(), ck, check_finite=False)
+    return np.insert(gk, mid, 0.0)
 
 
 def _quad(H: NDArray[np.float64], c: NDArray[np.float64], K: float, g: NDArray[np.float64]) -> float:

@@ -145,3 +145,68 @@ def test_black_pedestal_above_code_zero_is_found() -> None:
     # a dark scene piling up towards code 0 with no clip spike is no black level
     smooth = np.stack([[rng.poisson(5000.0 * np.exp(-k / 30.0) + 50)] for _ in range(3)])
     assert detect_clip_levels(smooth.astype(float), channels=("Y",)).black == (0,)
+
+
+@pytest.mark.parametrize("channels", [3, 1])
+def test_clip_histograms_match_opencv_and_direct_counts(channels: int, monkeypatch) -> None:
+    # the clip-level statistics from joint histograms (the compiled kernel when it is built,
+    # OpenCV's calcHist otherwise) against counts made here with numpy, with a mask: the same
+    # numbers exactly (counts, and sums of integer codes)
+    from camoptics.radiometry.response import _stack
+
+    imgs, _, _ = render(BRACKETS[1])
+    imgs = [im if channels == 3 else np.ascontiguousarray(im[..., 1]) for im in imgs]
+    mask = np.ones(imgs[0].shape[:2], bool)
+    mask[:40] = False
+    mask[:, ::7] = False
+    got = [_stack.clip_histograms(imgs, 8, 256, mask, partners=True)]
+    monkeypatch.setattr(_stack, "USE_EXTENSION", False)
+    got.append(_stack.clip_histograms(imgs, 8, 256, mask, partners=True))
+    lev = np.stack([im[mask].reshape(mask.sum(), channels) for im in imgs]).astype(np.intp)
+    P = len(imgs)
+    for hist, partner in got:
+        for j in range(P):
+            for c in range(channels):
+                np.testing.assert_array_equal(hist[j, c], np.bincount(lev[j, :, c], minlength=256))
+        for j in range(P - 1):
+            for c in range(channels):
+                k, v = lev[j + 1, :, c], lev[j, :, c].astype(np.float64)
+                np.testing.assert_array_equal(partner[0, j, c], np.bincount(k, minlength=256))
+                np.testing.assert_array_equal(partner[1, j, c], np.bincount(k, v, minlength=256))
+                np.testing.assert_array_equal(partner[2, j, c], np.bincount(k, v * v, minlength=256))
+
+
+def test_sampler_weights_same_with_and_without_the_kernel(monkeypatch) -> None:
+    # the value-stratified sampler's inclusion weights from the compiled kernel and from numpy:
+    # the same sample pixels and design weights, exactly
+    from camoptics.radiometry.response import _stack
+
+    imgs, times, _ = render(BRACKETS[3])
+    out = []
+    for ext in (True, False):
+        monkeypatch.setattr(_stack, "USE_EXTENSION", ext)
+        st = _stack.prepare_stack(imgs, times, population=20000, rng=np.random.default_rng(0))
+        out.append([
+            _stack.sample_pixels(st, c, n, rng=np.random.default_rng(c), exclude_edges=e)
+            for c in range(3) for n, e in ((5000, 0.25), (2000, 0.0))
+        ])
+    for (i1, w1), (i2, w2) in zip(*out, strict=True):
+        np.testing.assert_array_equal(i1, i2)
+        np.testing.assert_array_equal(w1, w2)
+
+
+def test_reduced_normal_equations_same_with_and_without_the_kernel(monkeypatch) -> None:
+    # Debevec's reduced normal equations: the compiled pair products and numpy's bincount sum
+    # the same terms in the same order, so the systems (and curves) are identical
+    from camoptics.radiometry.response import _stack, debevec1997
+
+    imgs, times, _ = render(BRACKETS[4])
+    st = _stack.prepare_stack(imgs, times, population=20000, rng=np.random.default_rng(0))
+    z, obs, dw, _ = _stack.channel_sample(st, 1, 3000, np.random.default_rng(1), 0.25)
+    a = (_stack.code_weights(st.clip, 256)[1][z] * obs) ** 2 * dw[:, None]
+    out = []
+    for ext in (True, False):
+        monkeypatch.setattr(_stack, "USE_EXTENSION", ext)
+        out.append(debevec1997.reduced_normal_equations(z, a, np.log(st.times_s), 256))
+    for x, y in zip(*out, strict=True):
+        np.testing.assert_array_equal(x, y)
