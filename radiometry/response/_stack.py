@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -42,6 +42,7 @@ __all__ = [
     "level_positions",
     "observation_mask",
     "prepare_stack",
+    "response_kernel",
     "sample_matrix",
     "sample_pixels",
 ]
@@ -164,6 +165,33 @@ def _end_trend(h: NDArray[np.float64], start: int, w: int) -> NDArray[np.float64
     return np.clip(ext, 0.0, ref.max(axis=-1, keepdims=True))
 
 
+def trend_window(levels: int) -> int:
+    """Width of the window the histograms' trend beyond a clip is fitted on: 12 levels per 256."""
+    return max(4, round(12 * levels / 256))
+
+
+def _end_peak(pooled: NDArray[np.float64]) -> int | None:
+    """Distance of a clip's peak from the end of one channel's pooled histogram (read backwards).
+
+    Step 1 of :func:`_end_spike`: the first local maximum counted from the occupied end (where
+    the pooled count beyond reaches :data:`OCCUPIED_FRACTION` of all samples, at most ``L / 8``
+    levels from the end), within 8 levels per 256; None when the occupied end is further in.
+    """
+    L = pooled.size
+    total = float(pooled.sum())
+    if total <= 0:
+        return None
+    cum = np.cumsum(pooled)
+    start = int(np.searchsorted(cum, OCCUPIED_FRACTION * total, side="right"))
+    if start > L // 8:
+        return None
+    search = max(2, round(8 * L / 256))
+    p = start
+    while p + 1 < start + search and pooled[p + 1] > pooled[p]:
+        p += 1
+    return p
+
+
 def _end_spike(
     h: NDArray[np.float64],
     w: int,
@@ -210,19 +238,11 @@ def _end_spike(
     frames = np.zeros(C, np.int64)
     peaks = np.zeros(C, np.int64)
     pooled = h.sum(axis=0)[:, ::-1]  # (C, L), index = d
-    search = max(2, round(8 * L / 256))
-    max_offset = L // 8
     for c in range(C):
-        total_c = float(pooled[c].sum())
-        if total_c <= 0:
+        peak = _end_peak(pooled[c])
+        if peak is None:
             continue
-        cum = np.cumsum(pooled[c])
-        start = int(np.searchsorted(cum, OCCUPIED_FRACTION * total_c, side="right"))
-        if start > max_offset:
-            continue
-        p = start  # the first local maximum from the occupied end
-        while p + 1 < start + search and pooled[c, p + 1] > pooled[c, p]:
-            p += 1
+        p = peak
         if p + 4 * w >= L // 2:
             continue
         hc = h[:, c, ::-1]  # (P, L), index = d
@@ -301,7 +321,7 @@ def detect_clip_levels(
     keeps codes 2..254 (its black spike is 0..1, its saturation 255 alone).
     """
     P, C, L = hist.shape
-    w = max(4, round(12 * L / 256))
+    w = trend_window(L)
     width, bottom_width = max(2, round(8 * L / 256)), max(2, round(3 * L / 256))
     name = code_of_level if code_of_level is not None else (lambda k: int(k))
     notes: list[str] = []
@@ -423,6 +443,9 @@ class Stack:
         Local contrast (3x3 range) of the middle exposure at the population pixels.
     images : tuple of arrays
         The input images in time order (not copied), for the quality figures' noise estimate.
+    cache : dict
+        Results derived from the stack once and read by several steps (the observation masks,
+        the sampler's value bins).
     """
 
     levels_idx: NDArray[np.integer]
@@ -437,6 +460,7 @@ class Stack:
     shape: tuple[int, int]
     contrast: NDArray[np.float32] | None = None
     images: tuple[NDArray[Any], ...] = ()
+    cache: dict[Any, Any] = field(default_factory=dict, repr=False)
 
     @property
     def n_exposures(self) -> int:
@@ -554,29 +578,134 @@ def clip_histograms(
 
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
     also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
+
+    With ``partners`` (up to 256 levels), one joint histogram per pair of consecutive frames
+    and channel gives both (the compiled kernel ``_histc``, all channels of a pair in one
+    pass, or OpenCV's ``calcHist`` with the mask): its margins are the frames'
+    histograms, its rows the partner statistics; beyond 256 levels one histogram per frame and
+    channel, and the partners where they are read (:func:`_top_partners`). The pixels are
+    neither stacked nor copied.
     """
+    import cv2
+
     H, W = images[0].shape[:2]
     s = max(1, int(np.sqrt(H * W / float(CLIP_PIXELS))))
-    sub = np.stack([np.asarray(im)[::s, ::s] for im in images])
-    if sub.ndim == 3:
-        sub = sub[..., None]
-    sub = sub[..., :3].reshape(len(images), -1, min(sub.shape[3], 3))
+    planes = [_level_plane(np.asarray(im)[::s, ::s], bit_depth, levels) for im in images]
+    C = 1 if planes[0].ndim == 2 else planes[0].shape[2]
+    m8 = None
     if mask is not None:
-        sub = sub[:, np.asarray(mask, dtype=bool)[::s, ::s].ravel()]
+        m8 = np.ascontiguousarray(np.asarray(mask, dtype=bool)[::s, ::s]).view(np.uint8)
+    L = int(levels)
+    P = len(planes)
+    hist = np.empty((P, C, L))
+    v = np.arange(L, dtype=np.float64)
+    if not partners or P < 2 or L > 256:
+        for j, pl in enumerate(planes):
+            for c in range(C):
+                hist[j, c] = cv2.calcHist([pl], [c], m8, [L], [0, L]).ravel()
+        if not partners:
+            return hist
+        return hist, _top_partners(planes, hist, m8)
+    # one joint histogram per pair of consecutive frames and channel: its margins are both
+    # frames' histograms, its rows the partner statistics (one pass over each pair)
+    partner = np.empty((3, P - 1, C, L))
+    kernel = response_kernel() if L == 256 and planes[0].dtype == np.uint8 else None
+    for j in range(P - 1):
+        if kernel is not None:  # every channel of the pair in one pass
+            counts = np.zeros((C, L, L), np.int32)
+            kernel.joint_hist(planes[j + 1], planes[j], m8, C, counts)
+        for c in range(C):
+            if kernel is not None:
+                J = counts[c].astype(np.float64)
+            else:
+                J = cv2.calcHist(
+                    [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
+                ).astype(np.float64)
+            rows = J.sum(axis=1)
+            partner[0, j, c] = rows
+            partner[1, j, c] = J @ v
+            partner[2, j, c] = J @ (v * v)
+            hist[j + 1, c] = rows
+            if j == 0:
+                hist[0, c] = J.sum(axis=0)
+    return hist, partner
+
+
+#: Use the compiled kernels when they were built (tests switch them off to compare).
+USE_EXTENSION = True
+
+
+def response_kernel() -> Any | None:
+    """The compiled kernels ``camoptics.radiometry.response._histc``, or ``None`` (not built at
+    install, or switched off by :data:`USE_EXTENSION`): numpy and OpenCV compute the same."""
+    if not USE_EXTENSION:
+        return None
+    try:
+        from camoptics.radiometry.response import _histc
+    except ImportError:
+        return None
+    return _histc
+
+
+#: A pair of frames informs the partner test only when its longer frame holds at least this many
+#: pixels at the clip's peak (:func:`_partner_contamination`).
+_PARTNER_MIN_PEAK = 30
+
+
+def _top_partners(
+    planes: Sequence[NDArray[Any]], hist: NDArray[np.float64], m8: NDArray[np.uint8] | None
+) -> NDArray[np.float64]:
+    """Partner statistics of the pairs and levels :func:`_partner_contamination` reads.
+
+    For more than 256 levels a full joint histogram per pair costs more than the pass over the
+    pixels: only pairs whose longer frame holds at least :data:`_PARTNER_MIN_PEAK` pixels at
+    the top peak, and only the rows of the peak and the trend window beyond it, are counted;
+    the other entries are zero (the test skips them).
+    """
+    import cv2
+
+    P, C, L = hist.shape
+    partner = np.zeros((3, max(P - 1, 0), C, L))
+    v = np.arange(L, dtype=np.float64)
+    for c in range(C):
+        p = _end_peak(hist[:, c, ::-1].sum(axis=0))
+        if p is None:
+            continue
+        lo = max(0, L - p - 4 * trend_window(L))
+        for j in range(P - 1):
+            if hist[j + 1, c, L - 1 - p] < _PARTNER_MIN_PEAK:
+                continue
+            J = cv2.calcHist(
+                [planes[j + 1], planes[j]], [c, C + c], m8, [L - lo, L], [lo, L, 0, L]
+            ).astype(np.float64)
+            partner[0, j, c, lo:] = J.sum(axis=1)
+            partner[1, j, c, lo:] = J @ v
+            partner[2, j, c, lo:] = J @ (v * v)
+    return partner
+
+
+def _level_plane(im: NDArray[Any], bit_depth: int, levels: int) -> NDArray[Any]:
+    """Levels of an image (first 3 channels) as a contiguous uint8/uint16 array for calcHist."""
+    if im.ndim == 3:
+        im = im[..., :3]
     if levels != 2**bit_depth:
-        sub = ((sub.astype(np.int64) * levels) >> bit_depth).astype(np.uint16)
-    elif sub.dtype not in (np.uint8, np.uint16):
-        sub = sub.astype(np.uint16)
-    sub = np.ascontiguousarray(sub)
-    hist = level_histograms(sub, levels)
-    return (hist, partner_statistics(sub, levels)) if partners else hist
+        k = int(levels).bit_length() - 1
+        if levels == 2**k and im.dtype in (np.uint8, np.uint16):
+            im = (im >> (bit_depth - k)).astype(np.uint16)  # the same floor, no int64 copy
+        else:
+            im = ((im.astype(np.int64) * levels) >> bit_depth).astype(np.uint16)
+    elif im.dtype not in (np.uint8, np.uint16):
+        im = im.astype(np.uint16)
+    return np.ascontiguousarray(im)
 
 
 def partner_statistics(levels_idx: NDArray[np.integer], L: int) -> NDArray[np.float64]:
     """How the pixels at each level of frame ``j + 1`` read in the shorter frame ``j``.
 
     Returns ``(3, P - 1, C, L)``: the count, sum and sum of squares of the partner levels
-    (frame ``j``) of the pixels at each level of frame ``j + 1``, frames in exposure order.
+    (frame ``j``) of the pixels at each level of frame ``j + 1``, frames in exposure order,
+    for population levels ``(P, n, C)`` (every pair; :func:`clip_histograms` computes the same
+    from joint histograms, for the pairs that are read).
     """
     P, _, C = levels_idx.shape
     out = np.zeros((3, max(P - 1, 0), C, L))
@@ -616,15 +745,18 @@ def _partner_contamination(
     d = np.arange(p, p + width)
     for q in range(cnt.shape[0]):
         n = cnt[q]
-        if n[p] < 30:
+        if n[p] < _PARTNER_MIN_PEAK:
             continue
         ok = n[x] >= 5
         if ok.sum() < 5:
             continue
         m = s1[q] / np.maximum(n, 1.0)
         v = np.maximum(s2[q] / np.maximum(n, 1.0) - m * m, 0.0) / np.maximum(n, 1.0)
-        coef = np.polyfit(x[ok], m[x[ok]], 1, w=np.sqrt(n[x[ok]]))
-        transfer = np.polyval(coef, d)
+        # weighted straight line (weights = counts) in closed form
+        xs, ys, ns = x[ok].astype(np.float64), m[x[ok]], n[x[ok]]
+        xm, ym = float(ns @ xs) / float(ns.sum()), float(ns @ ys) / float(ns.sum())
+        slope = float(ns @ ((xs - xm) * (ys - ym))) / float(ns @ (xs - xm) ** 2)
+        transfer = ym + slope * (d - xm)
         gap = m[p] - transfer
         if gap[0] <= 3.0 * np.sqrt(v[p]):
             continue  # clipped pixels read no brighter than the transfer: no information
@@ -762,9 +894,14 @@ def _size(shape: tuple[int, ...]) -> str:
 
 
 def channel_observations(stack: Stack, channel: int) -> tuple[NDArray[np.integer], NDArray[np.bool_]]:
-    """Levels ``(P, n)`` of one channel and their observation mask."""
+    """Levels ``(P, n)`` of one channel and their observation mask (found once per stack)."""
     lev = stack.levels_idx[:, :, channel]
-    obs = observation_mask(lev, stack.clip.black[channel], stack.clip.saturation[channel], axis=0)
+    key = ("observations", channel)
+    if key not in stack.cache:
+        stack.cache[key] = observation_mask(
+            lev, stack.clip.black[channel], stack.clip.saturation[channel], axis=0
+        )
+    obs: NDArray[np.bool_] = stack.cache[key]
     return lev, obs
 
 
@@ -822,7 +959,12 @@ def sample_pixels(
     lev, obs = channel_observations(stack, channel)
     P = lev.shape[0]
     L = stack.levels
-    ok = stack.usable & (np.count_nonzero(obs, axis=0) >= 2)
+    n_bins = 64
+    key_n = ("observations per pixel", channel)
+    if key_n not in stack.cache:
+        stack.cache[key_n] = np.count_nonzero(obs, axis=0)
+    n_obs = stack.cache[key_n]
+    ok = stack.usable & (n_obs >= 2)
     if exclude_edges > 0 and stack.contrast is not None:
         vals = stack.contrast[ok]
         if vals.size:
@@ -833,21 +975,10 @@ def sample_pixels(
         return cand, np.zeros(0)
     if n_target is None:
         return cand, np.ones(cand.size)
-    n_bins = 64
-    bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.intp)
-    levc = lev[:, cand]
-    obsc = obs[:, cand]
-    p = np.zeros(cand.size, np.float64)
-    for j in range(P):
-        bins = bin_of_level[levc[j]]
-        counts = np.bincount(bins, weights=obsc[j], minlength=n_bins)
-        table = 1.0 / np.maximum(counts, 1.0)
-        pj = table[bins]
-        pj[~obsc[j]] = 0.0
-        np.maximum(p, pj, out=p)
+    p = _inclusion_weights(stack, channel, obs, cand, n_bins)
     need = int(np.ceil((L + 1) / max(P - 1, 1))) + 1
     if max_observations is not None:
-        per_pixel = float(np.count_nonzero(obsc)) / cand.size
+        per_pixel = float(n_obs[cand].sum()) / cand.size
         n_target = min(int(n_target), int(max_observations / max(per_pixel, 1.0)))
     n_target = min(max(int(n_target), need), cand.size)
     key = rng.random(cand.size) / p
@@ -862,6 +993,42 @@ def sample_pixels(
     srt = np.argsort(cand[pick])
     dw = 1.0 / incl[srt]
     return cand[pick][srt], dw / dw.mean()
+
+
+def _inclusion_weights(
+    stack: Stack, channel: int, obs: NDArray[np.bool_], cand: NDArray[np.intp], n_bins: int
+) -> NDArray[np.float64]:
+    """``max_j 1 / n_jb`` over the exposures ``j`` where each candidate is observed (0: none).
+
+    ``n_jb`` counts the observed candidates of exposure ``j`` in value bin ``b`` (64 bins of
+    levels). In the compiled kernel when it is built (two passes over the candidates' levels),
+    else in numpy from value bins found once per stack; the same numbers either way.
+    """
+    lev_all = stack.levels_idx
+    P, n, C = lev_all.shape
+    L = stack.levels
+    kernel = response_kernel()
+    if kernel is not None and lev_all.dtype in (np.uint8, np.uint16) and lev_all.flags.c_contiguous:
+        out = np.empty(cand.size)
+        kernel.sampler_weights(
+            lev_all, lev_all.dtype.itemsize, np.ascontiguousarray(obs), cand.astype(np.int64),
+            P, n, C, channel, n_bins, L, np.zeros((P, n_bins), np.int64), out,
+        )
+        return out
+    key_c = ("sampler bins", channel)
+    if key_c not in stack.cache:
+        # per population pixel (rows) and exposure, its value bin: bin b of exposure j is
+        # entry j * n_bins + b, a non-observation entry P * n_bins (probability 0)
+        bin_of_level = ((np.arange(L) * n_bins) // L).astype(np.int32)
+        B = np.take(bin_of_level, lev_all[:, :, channel].T)
+        B += np.arange(P, dtype=np.int32) * n_bins
+        B[~obs.T] = P * n_bins
+        stack.cache[key_c] = np.ascontiguousarray(B)
+    bins = stack.cache[key_c][cand]  # (m, P), whole rows
+    counts = np.bincount(bins.ravel(), minlength=P * n_bins + 1)[: P * n_bins]
+    table = np.append(1.0 / np.maximum(counts, 1.0), 0.0)
+    p: NDArray[np.float64] = table[bins].max(axis=1)
+    return p
 
 
 def sample_matrix(
