@@ -56,7 +56,18 @@ The priors (:func:`distortion_prior`):
   reported uncertainty (:func:`camoptics.calibration.uncertainty.covariance_with_model_error`)
   loosens both smoothness 1-sigmas :data:`SPLINE_UNCERTAINTY_FACTOR` = 3 times and adds the
   squared shift to that solution: dyfcalid 98 %, median ratio 0.82; left*.jpg 100 %, 0.85
-  (5x: 100 %, 0.49 and 0.35, twice too wide).
+  (5x: 100 %, 0.49 and 0.35, twice too wide); with the centre's own covariance added (the
+  centre is the initial parametric fit, an estimate; ``uncertainty._with_uncertain_center``)
+  98.5 %, 0.81 and 100 %, 0.80. Re-checked against the truth of renders (projected corners,
+  0.15 px noise; tests/calibration/test_splined.py's lenses): a Kannala-Brandt fisheye, 10 views,
+  seeds 0-1, within 3 reported sigma at 95.8 / 95.5 % of the in-data grid with the factor 1,
+  96.9 / 96.5 % with 2, 97.4 / 96.7 % with 3, 98.3 / 97.4 % with 5; a left-like opencv8 lens,
+  12 views, seeds 0-1: 100 % with every factor (median error / sigma 0.43 / 0.40 at 1, 0.27 /
+  0.25 at 3: too wide there). The renders alone would allow 1-2; the real fisheye's own
+  posterior (80 %) needs the 3. Beyond the observed field the fisheye renders are not covered
+  (87-90 % of the image circle's grid with a finite sigma, 10 % without one): the prior's centre
+  stops following the parametric fit at the largest observed field angle, and 70-85 deg off axis
+  that alone is up to 65 px off the lens.
 
 How mrcal scales its regularisation (``mrcal.c``, ``optimizer_callback``): on its master after
 2.5.2 (the commit "Reworked regularization", June 2026), a fixed penalty, residual ``0.1 k_j`` per
