@@ -989,7 +989,8 @@ def covariance_with_model_error(
         shift_px={k: _num(v) for k, v in zip(NAMED_POINTS, shift, strict=True)},
         method=(
             f"the spline's smoothness prior loosened {SPLINE_UNCERTAINTY_FACTOR:g}x"
-            + (" about an uncertain centre (the initial fit's covariance)" if spec.get("spline_center_fit") else "")
+            + (" about an uncertain centre (the initial fit's covariance)"
+               if (spec or {}).get("spline_center_fit") else "")
             + ": its posterior plus the squared shift to it" if splined else
             (", ".join(held) + " held at " + ", ".join(f"{full.params[full.param_names.index(n)]:g}" for n in held)
              + " freed" + ("" if prior is None else " and the prior's shrinkage" if tight else "") if held
