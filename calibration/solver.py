@@ -60,11 +60,11 @@ The priors (:func:`distortion_prior`):
   centre is the initial parametric fit, an estimate; ``uncertainty._with_uncertain_center``)
   98.5 %, 0.81 and 100 %, 0.80. Re-checked against the truth of renders (projected corners,
   0.15 px noise; tests/calibration/test_splined.py's lenses): a Kannala-Brandt fisheye, 10 views,
-  seeds 0-1, within 3 reported sigma at 95.8 / 95.5 % of the in-data grid with the factor 1,
-  96.9 / 96.5 % with 2, 97.4 / 96.7 % with 3, 98.3 / 97.4 % with 5; a left-like opencv8 lens,
-  12 views, seeds 0-1: 100 % with every factor (median error / sigma 0.43 / 0.40 at 1, 0.27 /
-  0.25 at 3: too wide there). The renders alone would allow 1-2; the real fisheye's own
-  posterior (80 %) needs the 3. Beyond the observed field the fisheye renders are not covered
+  seeds 0-2, within 3 reported sigma at 95.8 / 95.5 / 96.4 % of the in-data grid with the factor
+  1, 96.9 / 96.5 / 97.6 % with 2, 97.4 / 96.7 / 98.8 % with 3, 98.3 / 97.4 / 99.8 % with 5; a
+  left-like opencv8 lens, 12 views, seeds 0-2: 100 % with every factor (median error / sigma
+  0.43 / 0.40 / 1.09 at 1, 0.27 / 0.25 / 0.78 at 3). The renders alone would allow 1-2; the real
+  fisheye's own posterior (80 %) needs the 3. Beyond the observed field the fisheye renders are not covered
   (87-90 % of the image circle's grid with a finite sigma, 10 % without one): the prior's centre
   stops following the parametric fit at the largest observed field angle, and 70-85 deg off axis
   that alone is up to 65 px off the lens.
