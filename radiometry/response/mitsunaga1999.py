@@ -105,6 +105,22 @@ class _Pairs:
     def subset(self, sel: NDArray[np.bool_]) -> _Pairs:
         return _Pairs(self.Ma[sel], self.Mb[sel], self.wt[sel], self.q[sel])
 
+    def merged(self, levels: int) -> _Pairs:
+        """The same pairs with equal (level a, level b, exposure pair) merged, weights summed.
+
+        Exact for every fit here: a pair's residual, Jacobian and reweighting depend only on
+        its two levels and its exposure pair, so the weighted sums are unchanged while the
+        number of rows falls to the distinct triples (70,000 pairs of 10,000 pixels -> ~11,000
+        on a 7-exposure bracket).
+        """
+        top = levels - 1.0
+        za = np.rint(self.Ma * top).astype(np.int64)
+        zb = np.rint(self.Mb * top).astype(np.int64)
+        key = (self.q.astype(np.int64) * levels + za) * levels + zb
+        u, inv = np.unique(key, return_inverse=True)
+        wt = np.bincount(inv.ravel(), weights=self.wt, minlength=u.size)
+        return _Pairs((u // levels % levels) / top, (u % levels) / top, wt, (u // levels**2).astype(np.intp))
+
 
 def _basis_slope(M: NDArray[np.float64], N: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Derivatives of :func:`_basis` in ``M``: ``N M^(N-1)`` and ``n M^(n-1) - N M^(N-1)``."""
@@ -317,12 +333,12 @@ def calibrate_mitsunaga1999(
         q = np.broadcast_to(np.arange(P - 1)[None, :], both.shape)
         keep = wt > 0
         full.append(_Pairs(M[:, :-1][keep], M[:, 1:][keep], wt[keep], q[keep]))
-    # the order is chosen on two halves of at most 20000 pairs each (a subsample: the held-out
-    # error of ten orders need not see every pair), the chosen order fitted on all pairs
+    # the order is chosen on two random halves of the pairs, the chosen order fitted on all of
+    # them; each set merged into its distinct (level, level, exposure pair) rows (exact)
     half = [rng.random(p.wt.size) < 0.5 for p in full]
-    keep = [rng.random(p.wt.size) < 40000.0 / max(p.wt.size, 1) for p in full]
-    train = [p.subset(h & k) for p, h, k in zip(full, half, keep, strict=True)]
-    test = [p.subset(~h & k) for p, h, k in zip(full, half, keep, strict=True)]
+    train = [p.subset(h).merged(L) for p, h in zip(full, half, strict=True)]
+    test = [p.subset(~h).merged(L) for p, h in zip(full, half, strict=True)]
+    full = [p.merged(L) for p in full]
     grid = np.arange(L) / (L - 1.0)
     lo, hi = code_range_levels(L, 5, 250)
     hi += 1
