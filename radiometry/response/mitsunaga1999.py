@@ -212,41 +212,55 @@ def _solve_coeffs(
 
 
 def _fit(
-    channels: list[_Pairs], logR0: NDArray[np.float64], N: int, refine: bool, n_iter: int = 30
+    channels: list[_Pairs],
+    span: NDArray[np.float64],
+    rho0: NDArray[np.float64],
+    N: int,
+    refine: bool,
+    n_iter: int = 30,
 ) -> tuple[list[NDArray[np.float64]], NDArray[np.float64]]:
-    """Alternate coefficients (per channel) and shared log ratios.
+    """Alternate coefficients (per channel) and shared consecutive log ratios ``rho``.
 
-    The ratio update is followed by a gauge fix: the log ratios are rescaled so that their sum
-    (the total exposure span of the bracket) keeps its given value. Without it the iteration
-    drifts along the exponential ambiguity ``(f, R) -> (f^gamma, R^gamma)`` that ratios-only data
-    cannot resolve (Grossberg & Nayar, PAMI 2003).
+    ``span`` (J, P-1) says which consecutive steps each exposure pair ``j`` spans: its log ratio
+    is ``span @ rho``. The ratio update is the weighted least-squares ``rho`` for the mean of
+    ``ln f(M_a) - ln f(M_b)`` of each exposure pair, followed by a gauge fix: ``rho`` is
+    rescaled so that its sum (the total exposure span of the bracket) keeps its given value.
+    Without it the iteration drifts along the exponential ambiguity ``(f, R) -> (f^gamma,
+    R^gamma)`` that ratios-only data cannot resolve (Grossberg & Nayar, PAMI 2003).
     """
-    logR = logR0.copy()
-    span0 = float(np.sum(logR0))
+    rho = rho0.copy()
+    total0 = float(np.sum(rho0))
     coeffs: list[NDArray[np.float64]] = []
     for it in range(n_iter if refine else 1):
+        logR = span @ rho
         coeffs = [
             _solve_coeffs(p, logR, N, start=None if it == 0 else c)
             for p, c in zip(channels, coeffs if coeffs else [None] * len(channels), strict=True)
         ]
         if not refine:
             break
-        num = np.zeros_like(logR)
-        den = np.zeros_like(logR)
+        num = np.zeros(span.shape[0])
+        den = np.zeros(span.shape[0])
         for p, c in zip(channels, coeffs, strict=True):
             d = np.log(np.maximum(polynomial_inverse_response(p.Ma, c), 1e-300)) - np.log(
                 np.maximum(polynomial_inverse_response(p.Mb, c), 1e-300)
             )
-            num += np.bincount(p.q, weights=p.wt * d, minlength=logR.size)
-            den += np.bincount(p.q, weights=p.wt, minlength=logR.size)
-        new = np.where(den > 0, num / np.where(den > 0, den, 1.0), logR)
+            num += np.bincount(p.q, weights=p.wt * d, minlength=span.shape[0])
+            den += np.bincount(p.q, weights=p.wt, minlength=span.shape[0])
+        # normal equations of sum_j den_j (num_j / den_j - span_j rho)^2; a step no pair spans
+        # keeps its given value
+        seen = (span * den[:, None]).sum(axis=0) > 0
+        A = span[:, seen] * np.sqrt(den)[:, None]
+        b = (num - den * (span[:, ~seen] @ rho[~seen])) / np.sqrt(np.where(den > 0, den, 1.0))
+        new = rho.copy()
+        new[seen] = np.linalg.lstsq(A, b, rcond=None)[0]
         if abs(new.sum()) > 0:
-            new *= span0 / new.sum()
-        done = np.max(np.abs(new - logR)) < 1e-5
-        logR = new
+            new *= total0 / new.sum()
+        done = np.max(np.abs(new - rho)) < 1e-5
+        rho = new
         if done:
             break
-    return coeffs, logR
+    return coeffs, rho
 
 
 def _pair_error(channels: list[_Pairs], coeffs: list[NDArray[np.float64]], logR: NDArray[np.float64]) -> float:
@@ -261,7 +275,7 @@ def _pair_error(channels: list[_Pairs], coeffs: list[NDArray[np.float64]], logR:
 
 
 def _monotone(c: NDArray[np.float64], grid: NDArray[np.float64]) -> bool:
-    """Increasing and positive on ``grid`` (the codes the curve is judged on, 5..250)."""
+    """Increasing and positive on ``grid`` (the observed codes the curve is judged on)."""
     f = polynomial_inverse_response(grid, c)
     return bool(np.all(np.diff(f) > 0) and f[0] > 0)
 
@@ -321,18 +335,24 @@ def calibrate_mitsunaga1999(
     P = stack.n_exposures
     W = code_weights(stack.clip, L)
     t = stack.times_s
-    logR0 = np.log(t[:-1] / t[1:])
+    # every pair (a, b), a < b, of exposures: its log ratio ln(t_a / t_b) spans steps a..b-1
+    ab = [(a, b) for a in range(P - 1) for b in range(a + 1, P)]
+    span = np.zeros((len(ab), P - 1))
+    for j, (a, b) in enumerate(ab):
+        span[j, a:b] = 1.0
+    rho0 = np.log(t[:-1] / t[1:])
     full, zs, index = [], [], []
     for c in range(stack.n_channels):
         z, obs, dw, idx = channel_sample(stack, c, samples, rng, 0.25)
         zs.append((z, obs))
         index.append(idx)
         M = z / (L - 1.0)
-        both = obs[:, :-1] & obs[:, 1:]
-        wt = W[c][z[:, :-1]] * W[c][z[:, 1:]] * dw[:, None] * both
-        q = np.broadcast_to(np.arange(P - 1)[None, :], both.shape)
+        wz = W[c][z] * obs * dw[:, None]
+        a_, b_ = np.array(ab).T
+        wt = W[c][z[:, a_]] * wz[:, b_] * obs[:, a_]
+        q = np.broadcast_to(np.arange(len(ab))[None, :], wt.shape)
         keep = wt > 0
-        full.append(_Pairs(M[:, :-1][keep], M[:, 1:][keep], wt[keep], q[keep]))
+        full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep]))
     # the order is chosen on two random halves of the pairs, the chosen order fitted on all of
     # them; each set merged into its distinct (level, level, exposure pair) rows (exact)
     half = [rng.random(p.wt.size) < 0.5 for p in full]
@@ -341,14 +361,19 @@ def calibrate_mitsunaga1999(
     full = [p.merged(L) for p in full]
     grid = np.arange(L) / (L - 1.0)
     lo, hi = code_range_levels(L, 5, 250)
-    hi += 1
+    # monotone where the data are: codes 5..250 inside each channel's observed range (at or
+    # below the black level the curve is black, whatever the polynomial does there)
+    ranges = [
+        slice(max(lo, b + 1), min(hi, s - 1) + 1)
+        for b, s in zip(stack.clip.black, stack.clip.saturation, strict=True)
+    ]
     with blas_single_thread():
         if order is None:
             errs: dict[int, float] = {}
             for N in range(1, max_order + 1):
-                co, lr = _fit(train, logR0, N, refine_ratios)
-                if all(_monotone(cc, grid[lo:hi]) for cc in co):
-                    errs[N] = _pair_error(test, co, lr)
+                co, lr = _fit(train, span, rho0, N, refine_ratios)
+                if all(_monotone(cc, grid[r]) for cc, r in zip(co, ranges, strict=True)):
+                    errs[N] = _pair_error(test, co, span @ lr)
             # the lowest held-out error among the fits monotone over codes 5..250
             if errs:
                 e_min = min(errs.values())
@@ -358,13 +383,17 @@ def calibrate_mitsunaga1999(
         order = int(order)
         if order < 1:
             raise ValueError(f"expected a polynomial order >= 1, got {order}")
-        coeffs, logR = _fit(full, logR0, order, refine_ratios)
+        coeffs, rho = _fit(full, span, rho0, order, refine_ratios)
         inv = np.stack([polynomial_inverse_response(grid, c) for c in coeffs], axis=1)
         floor = 1e-6 * np.max(inv[-1])
         inv = np.maximum(inv, floor)  # the polynomial may dip to or below 0 at the darkest codes
+        for ch, (b, s) in enumerate(zip(stack.clip.black, stack.clip.saturation, strict=True)):
+            # outside the observed levels (no data) the curve is held monotone, not extrapolated
+            inv[: b + 2, ch] = np.minimum.accumulate(inv[: b + 2, ch][::-1])[::-1]
+            inv[s - 1 :, ch] = np.maximum.accumulate(inv[s - 1 :, ch])
         inv = normalize_inverse_response(inv)
-        R = np.exp(logR)
-        R0 = np.exp(logR0)
+        R = np.exp(rho)
+        R0 = np.exp(rho0)
         t_ref = np.concatenate(([t[0]], t[0] / np.cumprod(R)))
         warn = []
         if np.any(np.abs(np.log2(R / R0)) > 0.25):
