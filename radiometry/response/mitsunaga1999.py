@@ -341,7 +341,7 @@ def calibrate_mitsunaga1999(
     for j, (a, b) in enumerate(ab):
         span[j, a:b] = 1.0
     rho0 = np.log(t[:-1] / t[1:])
-    full, zs, index = [], [], []
+    full, zs, index, halves = [], [], [], []
     for c in range(stack.n_channels):
         z, obs, dw, idx = channel_sample(stack, c, samples, rng, 0.25)
         zs.append((z, obs))
@@ -353,11 +353,13 @@ def calibrate_mitsunaga1999(
         q = np.broadcast_to(np.arange(len(ab))[None, :], wt.shape)
         keep = wt > 0
         full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep]))
-    # the order is chosen on two random halves of the pairs, the chosen order fitted on all of
+        # the held-out half is drawn per pixel: the pairs of one pixel share its observations'
+        # noise, so a split of the pairs would see a curve bent to that noise as a better fit
+        halves.append(np.broadcast_to((rng.random(z.shape[0]) < 0.5)[:, None], wt.shape)[keep])
+    # the order is chosen on two random halves of the pixels, the chosen order fitted on all of
     # them; each set merged into its distinct (level, level, exposure pair) rows (exact)
-    half = [rng.random(p.wt.size) < 0.5 for p in full]
-    train = [p.subset(h).merged(L) for p, h in zip(full, half, strict=True)]
-    test = [p.subset(~h).merged(L) for p, h in zip(full, half, strict=True)]
+    train = [p.subset(h).merged(L) for p, h in zip(full, halves, strict=True)]
+    test = [p.subset(~h).merged(L) for p, h in zip(full, halves, strict=True)]
     full = [p.merged(L) for p in full]
     grid = np.arange(L) / (L - 1.0)
     lo, hi = code_range_levels(L, 5, 250)
