@@ -101,11 +101,17 @@ class _Pairs:
     Mb: NDArray[np.float64]
     wt: NDArray[np.float64]
     q: NDArray[np.intp]
+    levels: int
 
     def subset(self, sel: NDArray[np.bool_]) -> _Pairs:
-        return _Pairs(self.Ma[sel], self.Mb[sel], self.wt[sel], self.q[sel])
+        return _Pairs(self.Ma[sel], self.Mb[sel], self.wt[sel], self.q[sel], self.levels)
 
-    def merged(self, levels: int) -> _Pairs:
+    def levels_ab(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The two samples' levels (integers)."""
+        top = self.levels - 1.0
+        return np.rint(self.Ma * top).astype(np.int64), np.rint(self.Mb * top).astype(np.int64)
+
+    def merged(self) -> _Pairs:
         """The same pairs with equal (level a, level b, exposure pair) merged, weights summed.
 
         Exact for every fit here: a pair's residual, Jacobian and reweighting depend only on
@@ -113,13 +119,15 @@ class _Pairs:
         number of rows falls to the distinct triples (70,000 pairs of 10,000 pixels -> ~11,000
         on a 7-exposure bracket).
         """
+        levels = self.levels
         top = levels - 1.0
-        za = np.rint(self.Ma * top).astype(np.int64)
-        zb = np.rint(self.Mb * top).astype(np.int64)
+        za, zb = self.levels_ab()
         key = (self.q.astype(np.int64) * levels + za) * levels + zb
         u, inv = np.unique(key, return_inverse=True)
         wt = np.bincount(inv.ravel(), weights=self.wt, minlength=u.size)
-        return _Pairs((u // levels % levels) / top, (u % levels) / top, wt, (u // levels**2).astype(np.intp))
+        return _Pairs(
+            (u // levels % levels) / top, (u % levels) / top, wt, (u // levels**2).astype(np.intp), levels
+        )
 
 
 def _basis_slope(M: NDArray[np.float64], N: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -144,60 +152,76 @@ def _solve_coeffs(
     least-squares solution; then ``reweight`` rounds (:data:`REWEIGHT` by default) in which
     each pair's weight is divided by the variance of its residual under code noise of one
     size, ``g'(M_a)^2 + g'(M_b)^2`` with ``g = ln f`` from the current curve (module notes).
+
+    The codes are levels, so ``f``, ``ln f`` and the Jacobian rows ``B(M)/f(M)`` are tables
+    over the levels, and the Gauss-Newton normal matrix ``sum w (a_{z_a} - a_{z_b})(...)^T`` is
+    ``A^T (D - H - H^T) A`` with ``H`` the (levels x levels) table of pair weights and ``D`` the
+    diagonal of its row and column sums: each iteration costs one pass over the pairs.
     """
     if N == 1:
         return np.zeros(0)
     reweight = REWEIGHT if reweight is None else int(reweight)
-    aN, aB = _basis(pairs.Ma, N)
-    bN, bB = _basis(pairs.Mb, N)
-    R = np.exp(logR[pairs.q])
-    wt = pairs.wt
-    sw = np.sqrt(wt)
-    # the paper's linear solution, weighted by 1/f_a^2 of the identity curve (relative error)
-    A = (aB - R[:, None] * bB) / np.maximum(pairs.Ma, 1e-3)[:, None]
-    b = -(aN - R * bN) / np.maximum(pairs.Ma, 1e-3)
-    c = np.asarray(np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)[0], np.float64) if start is None else start
+    L = pairs.levels
+    za, zb = pairs.levels_ab()
+    grid = np.arange(L) / (L - 1.0)
+    gN, gB = _basis(grid, N)
+    dN, dB = _basis_slope(grid, N)
+    used = np.zeros(L, bool)
+    used[za] = True
+    used[zb] = True
     lr = logR[pairs.q]
+    wt = pairs.wt
+    if start is None:
+        # the paper's linear solution, weighted by 1/f_a^2 of the identity curve (relative error)
+        R = np.exp(lr)
+        inv_a = 1.0 / np.maximum(pairs.Ma, 1e-3)
+        A = (gB[za] - R[:, None] * gB[zb]) * inv_a[:, None]
+        b = -(gN[za] - R * gN[zb]) * inv_a
+        sw = np.sqrt(wt)
+        c = np.asarray(np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)[0], np.float64)
+    else:
+        c = start
 
     F = NDArray[np.float64]
-    Quad = tuple[F, F, F, F]
 
-    def residual(cc: F, sw_: F) -> Quad | None:
-        """Weighted residuals, their Jacobian and ``f`` at both codes (None where ``f <= 0``)."""
-        fa = aN + aB @ cc
-        fb = bN + bB @ cc
-        if np.any(fa <= 0) or np.any(fb <= 0):
+    def residual(cc: F) -> tuple[F, F] | None:
+        """Residuals per pair and ``f`` per level (None where ``f <= 0`` at a used level)."""
+        f = gN + gB @ cc
+        if np.any(f[used] <= 0):
             return None
-        r = (np.log(fa) - np.log(fb) - lr) * sw_
-        J = (aB / fa[:, None] - bB / fb[:, None]) * sw_[:, None]
-        return r, J, fa, fb
+        g = np.log(np.where(used, f, 1.0))
+        return g[za] - g[zb] - lr, f
 
-    cur = residual(c, sw)
+    cur = residual(c)
     if cur is None:  # start from the identity curve instead
         c = np.zeros(N - 1)
         c[0] = 1.0 if N > 1 else 0.0
-        cur = residual(c, sw)
+        cur = residual(c)
         if cur is None:
             return c
+    key = za * L + zb
     for round_ in range(reweight + 1):
         if round_ > 0:
-            fa, fb = cur[2], cur[3]
-            daN, daB = _basis_slope(pairs.Ma, N)
-            dbN, dbB = _basis_slope(pairs.Mb, N)
-            var = ((daN + daB @ c) / fa) ** 2 + ((dbN + dbB @ c) / fb) ** 2
+            f = cur[1]
+            slope2 = np.where(used, ((dN + dB @ c) / np.where(used, f, 1.0)) ** 2, 0.0)
+            var = slope2[za] + slope2[zb]
             wt = pairs.wt / np.maximum(var, 1e-12 * float(np.max(var)))
-            sw = np.sqrt(wt)
-            cur = residual(c, sw)
-            assert cur is not None  # the same curve, positive at every code before
-        cost = float(np.sum(cur[0] ** 2))
+        Hm = np.bincount(key, weights=wt, minlength=L * L).reshape(L, L)
+        lap = np.diag(Hm.sum(axis=0) + Hm.sum(axis=1)) - Hm - Hm.T
+        cost = float(np.sum(wt * cur[0] ** 2))
         for _ in range(n_iter):
-            r, J = cur[0], cur[1]
-            step = np.linalg.lstsq(J, -r, rcond=None)[0]
+            r, f = cur
+            At = gB / np.where(used, f, 1.0)[:, None]
+            wr = wt * r
+            grad = At.T @ (np.bincount(za, weights=wr, minlength=L) - np.bincount(zb, weights=wr, minlength=L))
+            JTJ = At.T @ lap @ At
+            sc = np.sqrt(np.maximum(np.diag(JTJ), 1e-300))
+            step = -np.linalg.lstsq(JTJ / np.outer(sc, sc), grad / sc, rcond=1e-13)[0] / sc
             t = 1.0
             while t > 1e-4:
-                trial = residual(c + t * step, sw)
+                trial = residual(c + t * step)
                 if trial is not None:
-                    new_cost = float(np.sum(trial[0] ** 2))
+                    new_cost = float(np.sum(wt * trial[0] ** 2))
                     if new_cost <= cost:
                         break
                 t *= 0.5
@@ -352,15 +376,15 @@ def calibrate_mitsunaga1999(
         wt = W[c][z[:, a_]] * wz[:, b_] * obs[:, a_]
         q = np.broadcast_to(np.arange(len(ab))[None, :], wt.shape)
         keep = wt > 0
-        full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep]))
+        full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep], L))
         # the held-out half is drawn per pixel: the pairs of one pixel share its observations'
         # noise, so a split of the pairs would see a curve bent to that noise as a better fit
         halves.append(np.broadcast_to((rng.random(z.shape[0]) < 0.5)[:, None], wt.shape)[keep])
     # the order is chosen on two random halves of the pixels, the chosen order fitted on all of
     # them; each set merged into its distinct (level, level, exposure pair) rows (exact)
-    train = [p.subset(h).merged(L) for p, h in zip(full, halves, strict=True)]
-    test = [p.subset(~h).merged(L) for p, h in zip(full, halves, strict=True)]
-    full = [p.merged(L) for p in full]
+    train = [p.subset(h).merged() for p, h in zip(full, halves, strict=True)]
+    test = [p.subset(~h).merged() for p, h in zip(full, halves, strict=True)]
+    full = [p.merged() for p in full]
     grid = np.arange(L) / (L - 1.0)
     lo, hi = code_range_levels(L, 5, 250)
     # monotone where the data are: codes 5..250 inside each channel's observed range (at or
