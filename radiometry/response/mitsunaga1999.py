@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import isotonic_regression
 
 from camoptics.radiometry.response._stack import (
     blas_single_thread,
@@ -57,6 +58,7 @@ from camoptics.radiometry.response._stack import (
 )
 from camoptics.radiometry.response.curve import ResponseCurve, code_range_levels, normalize_inverse_response
 from camoptics.radiometry.response.quality import (
+    errors_in_variables_correction,
     estimate_noise_codes,
     judging_samples,
     quality_report,
@@ -318,6 +320,7 @@ def calibrate_mitsunaga1999(
     bit_depth: int | None = None,
     levels: int | None = None,
     seed: int = 0,
+    noise_correction: bool = True,
 ) -> ResponseCurve:
     """Polynomial inverse response fitted in relative error, optionally refining exposure ratios.
 
@@ -338,6 +341,11 @@ def calibrate_mitsunaga1999(
         ambiguity of [2]_.
     samples, mask, black, saturation, bit_depth, levels, seed
         As in :func:`camoptics.radiometry.response.debevec1997.calibrate_debevec1997`.
+    noise_correction : bool
+        Remove the first-order bias that noise in the observed codes puts on the fitted curve
+        (:func:`~camoptics.radiometry.response.quality.errors_in_variables_correction`, as in
+        Debevec's and Robertson's fits; the noise measured per code from the re-projection
+        residuals, capped at twice the image noise).
 
     Returns
     -------
@@ -417,6 +425,19 @@ def calibrate_mitsunaga1999(
             # outside the observed levels (no data) the curve is held monotone, not extrapolated
             inv[: b + 2, ch] = np.minimum.accumulate(inv[: b + 2, ch][::-1])[::-1]
             inv[s - 1 :, ch] = np.maximum.accumulate(inv[s - 1 :, ch])
+        noise = [estimate_noise_codes(stack, c, index[c], zs[c][1]) for c in range(len(zs))]
+        if noise_correction:
+            scale = 2**stack.bit_depth / L
+            for c in range(len(zs)):
+                # the fit estimates, per code, the mean log exposure of the samples reading it:
+                # the same first-order noise bias as Debevec's and Robertson's curves, removed
+                # the same way (noise measured from the re-projection, capped at twice the image's)
+                g, _ = errors_in_variables_correction(
+                    np.log(inv[:, c]), zs[c][0], zs[c][1], t, W[c], sigma_cap=2.0 * noise[c] / scale
+                )
+                if np.any(np.diff(g) < 0):
+                    g = isotonic_regression(g).x
+                inv[:, c] = np.exp(g - g[L // 2])
         inv = normalize_inverse_response(inv)
         R = np.exp(rho)
         R0 = np.exp(rho0)
@@ -430,7 +451,7 @@ def calibrate_mitsunaga1999(
         quality = quality_report(
             inv, zs, stack, weighting="hat (both codes of a pair) over the valid code range",
             sample_index=index, extra_warnings=warn, times_s=t_ref,
-            noise_codes=[estimate_noise_codes(stack, c, index[c], zs[c][1]) for c in range(len(zs))],
+            noise_codes=noise,
             check_samples=judging_samples(stack, samples, seed),
         )
     return ResponseCurve(
