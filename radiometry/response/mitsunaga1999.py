@@ -16,7 +16,22 @@ by Gauss-Newton from the paper's linear least-squares solution, with a step halv
 (``camoptics.radiometry.response._stack.observation_mask()``: between the clipping levels found in the
 data, not already saturated at a shorter exposure) count, weighted by the product of their hat
 weights. The order ``N`` is the one with the lowest held-out error (half the pixels) among the
-monotone fits.
+fits monotone over the observed codes in 5..250.
+
+**Every pair, not only consecutive ones.** The pairs are all ``(q, q')``, ``q < q'``, of a
+pixel's observations, with ratio ``e_q / e_q'``. With consecutive pairs only, a dark code is
+tied to the rest of the curve through chains of pairs whose darker sample is near black and
+noisy on both sides (errors in variables: shot and read noise before the curve are 10-25 % of
+the exposure at codes 10-20), and the fit put +0.02-0.08 in ln at codes 10-20 on five of six
+renders (rendered without any noise: 0.001). Every pair ties each dark code directly to the
+well-exposed frames of the same pixel; it is Debevec and Malik's objective with each pixel's log
+exposure eliminated (for hat weights ``w_q``, ``sum_q w_q (g_q - ln E - ln t_q)^2`` at its
+optimal ``ln E`` is ``sum_{q<q'} w_q w_q' (g_q - g_q' - ln t_q/t_q')^2 / sum_q w_q``).
+What remains at the toe is the bias every method here has (the mean log exposure of the samples
+reading a code is not the curve at that code), removed with the same first-order correction as
+Debevec's and Robertson's curves (``noise_correction``). Pairs with equal levels and exposures
+are merged and the Gauss-Newton normal matrix is built over the levels (see ``_solve_coeffs``),
+so a fit costs one pass over the distinct pairs per iteration.
 
 **Inverse-variance weights.** Code noise of one size ``s`` gives the log residual of a pair a
 variance ``s^2 (g'(M_a)^2 + g'(M_b)^2)``, ``g = ln f``: at a toe (``g' = 1/M``) a pair is tens
@@ -24,12 +39,15 @@ of times noisier than at mid-range, and the unweighted fit trades the toe for it
 the held-out choice fell to order 1). After the first fit each pair is weighted by the hat
 weights over that variance from the current curve, refitted, twice (:data:`REWEIGHT`); this is
 iteratively reweighted least squares with the weights held fixed in each solve. Left open:
-where the data end (taipei's green has 11 pairs above code 200), the polynomial is free and its
-order, chosen on held-out pairs that are not there either, bends it by stops.
+where the data end (taipei's green has 11 pairs above code 200), the polynomial is free: the
+held-out order (9; its held-out error is 4 % below order 5's) agrees with Debevec's curve within
+0.04 stops up to code 200 and rises 1.4-3 stops above it at codes 220-235 (orders 4-6: within
+0.03-0.08 stops over 20..235).
 
-With ``refine_ratios=True`` the exposure ratios are refined from the given
-(approximate) ones by alternating with their closed-form log-domain update (the weighted mean
-of ``ln f(M_q) - ln f(M_{q+1})``, shared by the colour channels because the exposure is), with
+With ``refine_ratios=True`` the consecutive exposure ratios are refined from the given
+(approximate) ones by alternating with their closed-form log-domain update (the weighted
+least-squares fit of the mean ``ln f(M_q) - ln f(M_q')`` of every exposure pair by the sum of the
+consecutive log ratios between them, shared by the colour channels because the exposure is), with
 the total span of the bracket kept at its given value (see ``_fit()``). It is off by default: with
 exact times it only adds freedom along the exponential ambiguity of Grossberg and Nayar [2]_.
 
@@ -74,6 +92,10 @@ ORDER_TOLERANCE = 0.0
 #: 10..245, six rendered brackets of the tests at two scene seeds: 0 rounds 0.0046-0.0195, 1-2
 #: rounds 0.0034-0.0187 (better on all twelve); memorial: the held-out order 1 -> 4 (1 stop RMS
 #: from Debevec's curve -> 0.03-0.15); frobisher the same or better; taipei worse (module notes).
+#: Those were consecutive pairs; with every pair (and the noise correction): 0 rounds
+#: 0.0108 / 0.0083 worst over the six renders at the test seeds / scene seeds + 7, 2 rounds
+#: 0.0085 / 0.0083; memorial 0.010-0.037 -> 0.007-0.024 stops from Debevec's curve, frobisher
+#: 0.009-0.070 -> 0.014-0.021; taipei 0.18-0.71 -> 0.38-0.75 (worse, as before).
 REWEIGHT = 2
 
 def polynomial_inverse_response(M: ArrayLike, coeffs: ArrayLike) -> NDArray[np.float64]:
