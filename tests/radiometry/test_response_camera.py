@@ -21,9 +21,10 @@ from tests.radiometry.camera_brackets import BRACKETS, render, rms_ln_error
 
 #: Bounds per method over the measured worst channel on the six brackets (default seed):
 #: debevec1997 0.0022-0.0066 (issue 16 asks <= 0.006: met on five, not on logc-7), robertson2003
-#: 0.0043-0.0063 (asked <= 0.01), mitsunaga1999 0.0034-0.0187 (asked <= 0.006: met on one;
-#: 0.0046-0.0195 before its inverse-variance reweighting).
-BOUND = {"debevec1997": 0.0075, "robertson2003": 0.008, "mitsunaga1999": 0.02}
+#: 0.0043-0.0063 (asked <= 0.01), mitsunaga1999 0.0016-0.0085 (asked <= 0.006: met on five,
+#: not on reinhard-5; 0.0034-0.0187 with consecutive pairs only and no noise correction; at scene
+#: seeds + 7: 0.0019-0.0083, reinhard again the one above).
+BOUND = {"debevec1997": 0.0075, "robertson2003": 0.008, "mitsunaga1999": 0.01}
 
 
 @pytest.fixture(scope="module", params=BRACKETS, ids=[b.name for b in BRACKETS])

@@ -105,17 +105,19 @@ def test_debevec_and_robertson_agree_on_taipei() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["memorial", "frobisher"])
 def test_mitsunaga_follows_debevec_on_film_and_jpeg(name: str) -> None:
-    # measured RMS over codes 20..235 (stops, R/G/B, half size): memorial 0.076 / 0.032 / 0.146,
-    # frobisher 0.035 / 0.014 / 0.018; before the inverse-variance reweighting of the pairs the
-    # held-out order on memorial was 1 (a straight line, 0.9-1.2 stops). Taipei (0.7-1.0) is
-    # not met: its longest frame has almost no pixels above code 200 (README)
+    # measured RMS over codes 20..235 (stops, R/G/B, half size): memorial 0.007 / 0.019 / 0.024,
+    # frobisher 0.021 / 0.014 / 0.018 (consecutive pairs only: 0.076 / 0.032 / 0.146 and
+    # 0.035 / 0.014 / 0.018); before the inverse-variance reweighting of the pairs the held-out
+    # order on memorial was 1 (a straight line, 0.9-1.2 stops). Taipei (0.38-0.75, full size) is
+    # not met: within 0.04 stops up to code 200, 1.4-3 stops above Debevec's curve at codes
+    # 220-235, where its longest frame has almost no pixels (README)
     imgs, times, mask = load(name)
     imgs, mask = _sub(imgs, mask)
     d = calibrate_response(imgs, times, mask=mask).inverse_response
     m = calibrate_response(imgs, times, method="mitsunaga", mask=mask).inverse_response
     diff = np.log2(d[20:236]) - np.log2(m[20:236])
     diff -= diff.mean(axis=0)
-    assert np.all(np.sqrt(np.mean(diff**2, axis=0)) <= 0.2), np.sqrt(np.mean(diff**2, axis=0))
+    assert np.all(np.sqrt(np.mean(diff**2, axis=0)) <= 0.1), np.sqrt(np.mean(diff**2, axis=0))
 
 
 @pytest.mark.slow
