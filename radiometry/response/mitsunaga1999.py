@@ -314,9 +314,9 @@ def _fit(
 def _pair_error(channels: list[_Pairs], coeffs: list[NDArray[np.float64]], logR: NDArray[np.float64]) -> float:
     tot, wsum = 0.0, 0.0
     for p, c in zip(channels, coeffs, strict=True):
-        fa = np.maximum(polynomial_inverse_response(p.Ma, c), 1e-300)
-        fb = np.maximum(polynomial_inverse_response(p.Mb, c), 1e-300)
-        r = np.log(fa) - np.log(fb) - logR[p.q]
+        za, zb = p.levels_ab()
+        g = np.log(np.maximum(polynomial_inverse_response(np.arange(p.levels) / (p.levels - 1.0), c), 1e-300))
+        r = g[za] - g[zb] - logR[p.q]
         tot += float(np.sum(p.wt * r**2))
         wsum += float(np.sum(p.wt))
     return tot / max(wsum, 1e-300)
