@@ -1,0 +1,268 @@
+/* Histograms for the response calibration (see _stack.py): the joint histograms of two 8-bit
+ * frames, every channel in one pass (clip_histograms), the value-stratified sampler's
+ * inclusion weights (sample_pixels), and the pair products of Debevec's reduced normal
+ * equations (debevec1997.reduced_normal_equations: a weighted 2-D histogram of level pairs).
+ *
+ * For interleaved 8-bit frames a and b of n pixels and C channels, and an optional 8-bit mask of
+ * n pixels (0: the pixel does not count), adds 1 to out[c][a[i, c]][b[i, c]] for every counted
+ * pixel i and channel c: out is a C x 256 x 256 int32 table. Its margins are both frames'
+ * histograms and its rows the partner statistics of the clip-level detection.
+ *
+ * Why a kernel: OpenCV's calcHist makes one pass per channel (three over an RGB pair), and its
+ * mask test costs a third more; here each pixel's 2C bytes are read once. The sampler's weights
+ * are two passes over the candidates' levels instead of numpy's six over int64 copies. The GIL
+ * is released.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stddef.h>
+#include <stdint.h>
+
+static void count(const uint8_t *a, const uint8_t *b, const uint8_t *m, Py_ssize_t n, Py_ssize_t C, int32_t *out)
+{
+    const Py_ssize_t plane = 256 * 256;
+    /* one channel at a time: its 256 KB table stays in L2 (all three at once spill to L3, and
+     * the increments then wait on it); the frames are read sequentially, C bytes apart */
+    for (Py_ssize_t c = 0; c < C; c++) {
+        int32_t *oc = out + c * plane;
+        const uint8_t *pa = a + c, *pb = b + c;
+        if (!m) {
+            for (Py_ssize_t i = 0; i < n; i++)
+                oc[(pa[C * i] << 8) | pb[C * i]]++;
+        } else {
+            for (Py_ssize_t i = 0; i < n; i++)
+                oc[(pa[C * i] << 8) | pb[C * i]] += m[i] != 0; /* no branch at the mask's edges */
+        }
+    }
+}
+
+PyDoc_STRVAR(joint_hist_doc,
+             "joint_hist(a, b, mask, channels, out)\n\n"
+             "Add the joint histogram of interleaved uint8 frames a and b (n x channels bytes each)\n"
+             "to out (writable int32, channels x 256 x 256): out[c, a[i, c], b[i, c]] += 1 for every\n"
+             "pixel i with mask[i] != 0 (mask: n uint8 bytes, or None for every pixel). Releases the GIL.");
+
+static PyObject *joint_hist(PyObject *self, PyObject *args)
+{
+    Py_buffer a, b, out, m = {0};
+    PyObject *m_obj = Py_None, *result = NULL;
+    Py_ssize_t C;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*Onw*", &a, &b, &m_obj, &C, &out))
+        return NULL;
+    if (m_obj != Py_None && PyObject_GetBuffer(m_obj, &m, PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    {
+        const Py_ssize_t n = C > 0 ? a.len / C : 0;
+        if (C < 1 || a.len != b.len || a.len != n * C || (m.obj && m.len != n) ||
+            out.len != C * 256 * 256 * (Py_ssize_t)sizeof(int32_t)) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected two frames of n x %zd bytes, a mask of n bytes or None and a %zd x 256 x 256 "
+                         "int32 table, got %zd and %zd bytes, a mask of %zd and a table of %zd bytes",
+                         C, C, a.len, b.len, m.obj ? m.len : (Py_ssize_t)-1, out.len);
+            goto done;
+        }
+        const uint8_t *pa = (const uint8_t *)a.buf, *pb = (const uint8_t *)b.buf;
+        const uint8_t *pm = m.obj ? (const uint8_t *)m.buf : NULL;
+        int32_t *po = (int32_t *)out.buf;
+        Py_BEGIN_ALLOW_THREADS
+        count(pa, pb, pm, n, C, po);
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&a);
+    PyBuffer_Release(&b);
+    PyBuffer_Release(&out);
+    if (m.obj)
+        PyBuffer_Release(&m);
+    return result;
+}
+
+/* p[k] = max over exposures j where candidate k is observed of 1 / max(1, count of observed
+ * candidates of exposure j in k's value bin); bin_of[level] = level * n_bins / L, clamped to
+ * the last bin (a level of L or more, which the caller never passes, cannot index past the
+ * counts), looked up rather than divided (a 64-bit division per sample cost more than the rest). */
+#define WEIGHTS(NAME, T)                                                                                       \
+    static void NAME(const T *lev, const uint8_t *obs, const int64_t *cand, Py_ssize_t P, Py_ssize_t n,        \
+                     Py_ssize_t C, Py_ssize_t c, Py_ssize_t m, Py_ssize_t n_bins,                             \
+                     int64_t *counts, double *p, int64_t *part, double *inv, const int32_t *bin_of)            \
+    {                                                                                                          \
+        for (Py_ssize_t k = 0; k < m; k++)                                                                     \
+            p[k] = 0.0;                                                                                        \
+        for (Py_ssize_t j = 0; j < P; j++) {                                                                   \
+            const uint8_t *oj = obs + j * n;                                                                   \
+            const T *lj = lev + j * n * C + c;                                                                 \
+            /* four partial counts, by candidate k mod 4: neighbours share a bin, and one counter      \
+             * would make each increment wait for the previous one */                                          \
+            for (Py_ssize_t e = 0; e < 4 * n_bins; e++)                                                        \
+                part[e] = 0;                                                                                   \
+            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
+                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
+                const Py_ssize_t b = bin_of[lj[i * C]];                                                        \
+                part[(k & 3) * n_bins + b] += oj[i] != 0;                                                      \
+            }                                                                                                  \
+            int64_t *cj = counts + j * n_bins;                                                                 \
+            for (Py_ssize_t b = 0; b < n_bins; b++) {                                                          \
+                cj[b] = part[b] + part[n_bins + b] + part[2 * n_bins + b] + part[3 * n_bins + b];              \
+                inv[b] = 1.0 / (double)(cj[b] > 1 ? cj[b] : 1);                                                \
+            }                                                                                                  \
+            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
+                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
+                const Py_ssize_t b = bin_of[lj[i * C]];                                                        \
+                const double t = oj[i] ? inv[b] : 0.0;                                                         \
+                if (t > p[k])                                                                                  \
+                    p[k] = t;                                                                                  \
+            }                                                                                                  \
+        }                                                                                                      \
+    }
+WEIGHTS(weights8, uint8_t)
+WEIGHTS(weights16, uint16_t)
+#undef WEIGHTS
+
+PyDoc_STRVAR(sampler_weights_doc,
+             "sampler_weights(levels, itemsize, obs, cand, P, n, C, c, n_bins, L, counts, p)\n\n"
+             "levels: a (P, n, C) C-contiguous uint8 (itemsize 1) or uint16 (2) buffer; obs: (P, n) bool;\n"
+             "cand: m int64 pixel indices in [0, n); counts: writable zeroed int64 (P x n_bins); p: writable\n"
+             "float64 (m). Fills counts with the observed candidates per exposure and value bin\n"
+             "(level * n_bins // L) of channel c, and p[k] with the largest 1 / max(1, count) over the\n"
+             "exposures where candidate k is observed (0 where none). Releases the GIL.");
+
+static PyObject *sampler_weights(PyObject *self, PyObject *args)
+{
+    Py_buffer lev, obs, cand, counts, p;
+    Py_ssize_t itemsize, P, n, C, c, n_bins, L;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*ny*y*nnnnnnw*w*", &lev, &itemsize, &obs, &cand, &P, &n, &C, &c, &n_bins, &L,
+                          &counts, &p))
+        return NULL;
+    {
+        const Py_ssize_t m = cand.len / (Py_ssize_t)sizeof(int64_t);
+        int bad = (itemsize != 1 && itemsize != 2) || P < 1 || n < 0 || C < 1 || c < 0 || c >= C || n_bins < 1 ||
+                  L < 1 || lev.len != P * n * C * itemsize || obs.len != P * n ||
+                  cand.len != m * (Py_ssize_t)sizeof(int64_t) ||
+                  counts.len != P * n_bins * (Py_ssize_t)sizeof(int64_t) || p.len != m * (Py_ssize_t)sizeof(double);
+        const int64_t *ck = (const int64_t *)cand.buf;
+        for (Py_ssize_t k = 0; k < m && !bad; k++)
+            bad = ck[k] < 0 || ck[k] >= n;
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected (P, n, C) levels of itemsize 1 or 2, a (P, n) mask, candidate indices "
+                         "in [0, n), P x n_bins int64 counts and one float64 per candidate, got P %zd, n %zd, "
+                         "C %zd, c %zd, itemsize %zd, n_bins %zd, L %zd and %zd, %zd, %zd, %zd, %zd bytes",
+                         P, n, C, c, itemsize, n_bins, L, lev.len, obs.len, cand.len, counts.len, p.len);
+            goto done;
+        }
+        const Py_ssize_t n_codes = itemsize == 1 ? 256 : 65536;
+        int64_t *part = (int64_t *)PyMem_RawMalloc((size_t)(4 * n_bins) * sizeof(int64_t));
+        double *inv = (double *)PyMem_RawMalloc((size_t)n_bins * sizeof(double));
+        int32_t *bin_of = (int32_t *)PyMem_RawMalloc((size_t)n_codes * sizeof(int32_t));
+        if (!part || !inv || !bin_of) {
+            PyMem_RawFree(part);
+            PyMem_RawFree(inv);
+            PyMem_RawFree(bin_of);
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (Py_ssize_t v = 0; v < n_codes; v++) {
+            const Py_ssize_t b = v * n_bins / L;
+            bin_of[v] = (int32_t)(b < n_bins ? b : n_bins - 1);
+        }
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 1)
+            weights8((const uint8_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
+                     (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of);
+        else
+            weights16((const uint16_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
+                      (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of);
+        Py_END_ALLOW_THREADS
+        PyMem_RawFree(part);
+        PyMem_RawFree(inv);
+        PyMem_RawFree(bin_of);
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&lev);
+    PyBuffer_Release(&obs);
+    PyBuffer_Release(&cand);
+    PyBuffer_Release(&counts);
+    PyBuffer_Release(&p);
+    return result;
+}
+
+PyDoc_STRVAR(pair_products_doc,
+             "pair_products(rows, cols, vals, inv_s, P, L, out)\n\n"
+             "For observations listed pixel by pixel (rows: int64 pixel of each, non-decreasing; cols:\n"
+             "int64 level in [0, L); vals, inv_s: float64 weight and 1 / its pixel's total weight), add\n"
+             "vals[e] * vals[e + d] * inv_s[e] to out[cols[e] * L + cols[e + d]] (out: writable float64\n"
+             "L x L) for every pair e, e + d of one pixel, d = 1 .. P - 1 in that order (the order of\n"
+             "Debevec's reduced normal equations in numpy, so the sums are the same). Releases the GIL.");
+
+static PyObject *pair_products(PyObject *self, PyObject *args)
+{
+    Py_buffer rows, cols, vals, inv_s, out;
+    Py_ssize_t P, L;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*nnw*", &rows, &cols, &vals, &inv_s, &P, &L, &out))
+        return NULL;
+    {
+        const Py_ssize_t m = rows.len / (Py_ssize_t)sizeof(int64_t);
+        const int64_t *r = (const int64_t *)rows.buf, *k = (const int64_t *)cols.buf;
+        int bad = P < 1 || L < 1 || rows.len != m * (Py_ssize_t)sizeof(int64_t) || cols.len != rows.len ||
+                  vals.len != m * (Py_ssize_t)sizeof(double) || inv_s.len != vals.len ||
+                  out.len != L * L * (Py_ssize_t)sizeof(double);
+        for (Py_ssize_t e = 0; e < m && !bad; e++)
+            bad = k[e] < 0 || k[e] >= L || (e > 0 && r[e] < r[e - 1]);
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected m int64 rows (non-decreasing) and levels in [0, %zd), m float64 weights and "
+                         "inverse totals and a %zd x %zd float64 table, got %zd, %zd, %zd, %zd and %zd bytes",
+                         L, L, L, rows.len, cols.len, vals.len, inv_s.len, out.len);
+            goto done;
+        }
+        const double *v = (const double *)vals.buf, *is = (const double *)inv_s.buf;
+        double *o = (double *)out.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t d = 1; d < P; d++) {
+            int any = 0;
+            for (Py_ssize_t e = 0; e + d < m; e++) {
+                if (r[e] != r[e + d])
+                    continue;
+                o[k[e] * L + k[e + d]] += v[e] * v[e + d] * is[e];
+                any = 1;
+            }
+            if (!any)
+                break;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&cols);
+    PyBuffer_Release(&vals);
+    PyBuffer_Release(&inv_s);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
+    {"joint_hist", joint_hist, METH_VARARGS, joint_hist_doc},
+    {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "camoptics.radiometry.response._histc",
+    "Histograms for the response calibration: joint frame histograms, sampler weights (see _stack.py).", -1,
+    methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__histc(void) { return PyModule_Create(&module); }
