@@ -15,8 +15,12 @@ by Gauss-Newton from the paper's linear least-squares solution, with a step halv
 ``f`` positive at every observed code. Only pairs whose two samples are both observations
 (``camoptics.radiometry.response._stack.observation_mask()``: between the clipping levels found in the
 data, not already saturated at a shorter exposure) count, weighted by the product of their hat
-weights. The order ``N`` is the one with the lowest held-out error (half the pixels) among the
-fits monotone over the observed codes in 5..250.
+weights. The order ``N`` is the one with the lowest held-out re-projection error among the
+fits monotone over the observed codes in 5..250: fitted on the pairs of half the pixels, judged
+by how well it predicts the codes of the other half from their merged exposures (the figure the
+quality report uses). The held-out pairs' own log-domain error chose order 9 on taipei, whose
+night scene leaves few pairs above code 200: 1.4-3 stops above Debevec's curve at codes
+220-235; the re-projection choice (order 6) is within 0.03-0.08 stops of it over 20..235.
 
 **Every pair, not only consecutive ones.** The pairs are all ``(q, q')``, ``q < q'``, of a
 pixel's observations, with ratio ``e_q / e_q'``. With consecutive pairs only, a dark code is
@@ -38,11 +42,7 @@ variance ``s^2 (g'(M_a)^2 + g'(M_b)^2)``, ``g = ln f``: at a toe (``g' = 1/M``) 
 of times noisier than at mid-range, and the unweighted fit trades the toe for it (on memorial
 the held-out choice fell to order 1). After the first fit each pair is weighted by the hat
 weights over that variance from the current curve, refitted, twice (:data:`REWEIGHT`); this is
-iteratively reweighted least squares with the weights held fixed in each solve. Left open:
-where the data end (taipei's green has 11 pairs above code 200), the polynomial is free: the
-held-out order (9; its held-out error is 4 % below order 5's) agrees with Debevec's curve within
-0.04 stops up to code 200 and rises 1.4-3 stops above it at codes 220-235 (orders 4-6: within
-0.03-0.08 stops over 20..235).
+iteratively reweighted least squares with the weights held fixed in each solve.
 
 With ``refine_ratios=True`` the consecutive exposure ratios are refined from the given
 (approximate) ones by alternating with their closed-form log-domain update (the weighted
@@ -80,12 +80,14 @@ from camoptics.radiometry.response.quality import (
     estimate_noise_codes,
     judging_samples,
     quality_report,
+    reprojection_residuals,
 )
 
 __all__ = ["ORDER_TOLERANCE", "calibrate_mitsunaga1999", "polynomial_inverse_response"]
 
 #: Relative excess of held-out error within which a lower polynomial order is preferred (0: the
-#: best; 0.01 made the six rendered brackets of the tests worse, 0.005-0.018 -> 0.008-0.019).
+#: best; 0.01 made the six rendered brackets of the tests worse, 0.005-0.018 -> 0.008-0.019,
+#: measured with consecutive pairs and the held-out pairs' error).
 ORDER_TOLERANCE = 0.0
 
 #: Rounds of the inverse-variance reweighting of the pairs (module notes). Worst channel, codes
@@ -311,15 +313,29 @@ def _fit(
     return coeffs, rho
 
 
-def _pair_error(channels: list[_Pairs], coeffs: list[NDArray[np.float64]], logR: NDArray[np.float64]) -> float:
-    tot, wsum = 0.0, 0.0
-    for p, c in zip(channels, coeffs, strict=True):
-        za, zb = p.levels_ab()
-        g = np.log(np.maximum(polynomial_inverse_response(np.arange(p.levels) / (p.levels - 1.0), c), 1e-300))
-        r = g[za] - g[zb] - logR[p.q]
-        tot += float(np.sum(p.wt * r**2))
-        wsum += float(np.sum(p.wt))
-    return tot / max(wsum, 1e-300)
+def _reprojection_error(
+    coeffs: list[NDArray[np.float64]],
+    zs: list[tuple[NDArray[np.intp], NDArray[np.bool_]]],
+    train_pixels: list[NDArray[np.bool_]],
+    grid: NDArray[np.float64],
+    times_s: NDArray[np.float64],
+    W: NDArray[np.float64],
+) -> float:
+    """Mean squared re-projection residual (levels) of the held-out pixels, summed over channels.
+
+    Each held-out pixel's log exposure is merged from its observations with the fitted curve
+    and its codes predicted back (:func:`~camoptics.radiometry.response.quality.reprojection_residuals`,
+    the figure the quality report judges a curve by): an error in the codes, where the noise is,
+    so a curve bent where few pairs are (the top of a night scene) is seen in the codes of
+    the pixels read there, which the pairs' log-domain error weighted by their inverse variance
+    hardly counts.
+    """
+    tot = 0.0
+    for c, (cc, (z, obs), tr) in enumerate(zip(coeffs, zs, train_pixels, strict=True)):
+        g = np.log(np.maximum(polynomial_inverse_response(grid, cc), 1e-300))
+        res, _, _ = reprojection_residuals(g, z[~tr], obs[~tr], times_s, W[c])
+        tot += float(np.mean(res**2)) if res.size else 0.0
+    return tot
 
 
 def _monotone(c: NDArray[np.float64], grid: NDArray[np.float64]) -> bool:
@@ -395,7 +411,7 @@ def calibrate_mitsunaga1999(
     for j, (a, b) in enumerate(ab):
         span[j, a:b] = 1.0
     rho0 = np.log(t[:-1] / t[1:])
-    full, zs, index, halves = [], [], [], []
+    full, zs, index, halves, pix_halves = [], [], [], [], []
     for c in range(stack.n_channels):
         z, obs, dw, idx = channel_sample(stack, c, samples, rng, 0.25)
         zs.append((z, obs))
@@ -409,11 +425,12 @@ def calibrate_mitsunaga1999(
         full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep], L))
         # the held-out half is drawn per pixel: the pairs of one pixel share its observations'
         # noise, so a split of the pairs would see a curve bent to that noise as a better fit
-        halves.append(np.broadcast_to((rng.random(z.shape[0]) < 0.5)[:, None], wt.shape)[keep])
+        pix_half = rng.random(z.shape[0]) < 0.5
+        pix_halves.append(pix_half)
+        halves.append(np.broadcast_to(pix_half[:, None], wt.shape)[keep])
     # the order is chosen on two random halves of the pixels, the chosen order fitted on all of
     # them; each set merged into its distinct (level, level, exposure pair) rows (exact)
     train = [p.subset(h).merged() for p, h in zip(full, halves, strict=True)]
-    test = [p.subset(~h).merged() for p, h in zip(full, halves, strict=True)]
     full = [p.merged() for p in full]
     grid = np.arange(L) / (L - 1.0)
     lo, hi = code_range_levels(L, 5, 250)
@@ -429,8 +446,10 @@ def calibrate_mitsunaga1999(
             for N in range(1, max_order + 1):
                 co, lr = _fit(train, span, rho0, N, refine_ratios)
                 if all(_monotone(cc, grid[r]) for cc, r in zip(co, ranges, strict=True)):
-                    errs[N] = _pair_error(test, co, span @ lr)
-            # the lowest held-out error among the fits monotone over codes 5..250
+                    t_n = np.concatenate(([t[0]], t[0] / np.cumprod(np.exp(lr))))  # refined or given
+                    errs[N] = _reprojection_error(co, zs, pix_halves, grid, t_n, W)
+            # the lowest held-out re-projection error among the fits monotone over the observed
+            # codes in 5..250
             if errs:
                 e_min = min(errs.values())
                 order = min(N for N, e in errs.items() if e <= e_min * (1.0 + ORDER_TOLERANCE))

@@ -81,11 +81,11 @@ def test_every_method_monotone_on_real_brackets(name: str, method: str) -> None:
     imgs, mask = _sub(imgs, mask)
     curve = calibrate_response(imgs, times, method=method, mask=mask)
     assert curve.quality.decreasing_steps == (0, 0, 0)
-    if method != "mitsunaga1999":
-        # the quality flag does not cry wolf on a curve the other method agrees with (measured
-        # ratios 0.36-1.32; memorial was 2.9-3.8 while the film base at codes 13-20 counted as
-        # observations; mitsunaga's taipei curve, 1 stop off at the top, is flagged: 2.65)
-        assert curve.quality.explains_data, curve.quality.reprojection_noise_ratio
+    # the quality flag does not cry wolf on a curve the other methods agree with (measured
+    # ratios 0.36-1.32, mitsunaga 1.0-1.7; memorial was 2.9-3.8 while the film base at codes
+    # 13-20 counted as observations; mitsunaga's taipei curve with the order of the held-out
+    # pairs' error, 1.4-3 stops off at the top, was 2.65 at half size)
+    assert curve.quality.explains_data, curve.quality.reprojection_noise_ratio
     if method == "robertson2003":  # within its budget of 100 (measured 7-24 iterations)
         assert all(curve.parameters["converged"]), curve.parameters["iterations"]
 
@@ -103,16 +103,18 @@ def test_debevec_and_robertson_agree_on_taipei() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["memorial", "frobisher"])
+@pytest.mark.parametrize("name", ["memorial", "frobisher", "taipei"])
 def test_mitsunaga_follows_debevec_on_film_and_jpeg(name: str) -> None:
-    # measured RMS over codes 20..235 (stops, R/G/B, half size): memorial 0.007 / 0.019 / 0.024,
-    # frobisher 0.021 / 0.014 / 0.018 (consecutive pairs only: 0.076 / 0.032 / 0.146 and
-    # 0.035 / 0.014 / 0.018); before the inverse-variance reweighting of the pairs the held-out
-    # order on memorial was 1 (a straight line, 0.9-1.2 stops). Taipei (0.38-0.75, full size) is
-    # not met: within 0.04 stops up to code 200, 1.4-3 stops above Debevec's curve at codes
-    # 220-235, where its longest frame has almost no pixels (README)
+    # issue 16: the methods agree within 0.1 stops RMS over codes 20..235. Measured (stops, R/G/B;
+    # memorial and frobisher half size, taipei full size): memorial 0.007 / 0.019 / 0.024,
+    # frobisher 0.087 / 0.053 / 0.067, taipei 0.030 / 0.079 / 0.044 (0.03-0.094 at sampler
+    # seeds 0-3; half size 0.052 / 0.033 / 0.105). With consecutive pairs and the order chosen by
+    # the held-out pairs' error: memorial 0.076 / 0.032 / 0.146, frobisher 0.035 / 0.014 / 0.018,
+    # taipei 0.75-0.95 (order 9, 1.4-3 stops off at codes 220-235 where its night scene has
+    # almost no pixels); before the inverse-variance reweighting memorial's order was 1
     imgs, times, mask = load(name)
-    imgs, mask = _sub(imgs, mask)
+    if name != "taipei":
+        imgs, mask = _sub(imgs, mask)
     d = calibrate_response(imgs, times, mask=mask).inverse_response
     m = calibrate_response(imgs, times, method="mitsunaga", mask=mask).inverse_response
     diff = np.log2(d[20:236]) - np.log2(m[20:236])
