@@ -35,7 +35,141 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DENSE_NORMAL_MAX", "LMResult", "levenberg_marquardt", "normal_equations", "solution_covariance"]
+__all__ = [
+    "DENSE_NORMAL_MAX",
+    "BlockJacobian",
+    "BlockLayout",
+    "JacobianBlock",
+    "LMResult",
+    "levenberg_marquardt",
+    "normal_equations",
+    "solution_covariance",
+]
+
+
+class BlockLayout:
+    """The structure of a :class:`JacobianBlock`: rows of a Jacobian whose non-zeros share the
+    same ``fixed`` columns and ``ng`` columns that depend on the row's group (in the rig: one
+    camera's rows; its intrinsics, extrinsics and the board warp fixed, the board pose of the
+    row's frame by group), with the index arrays of :meth:`BlockJacobian.normal_equations`
+    computed once.
+
+    Parameters
+    ----------
+    rows : ndarray of int, shape (R,)
+        Row of each of the block's rows in the Jacobian, sorted by group (each group one run).
+    fixed : ndarray of int, shape (nf,)
+        Columns (of the full ``n``-parameter vector) of the first ``nf`` values of every row.
+    starts : ndarray of int, shape (G,)
+        Start of each group's run in ``rows``.
+    group_cols : ndarray of int, shape (G, ng)
+        Columns of the last ``ng`` values of each group's rows; distinct groups, distinct
+        columns, none of them fixed.
+    n : int
+        Columns of the full parameter vector.
+    """
+
+    def __init__(
+        self,
+        rows: NDArray[np.int64],
+        fixed: NDArray[np.int64],
+        starts: NDArray[np.int64],
+        group_cols: NDArray[np.int64],
+        n: int,
+    ) -> None:
+        self.rows, self.fixed, self.starts, self.group_cols, self.n = rows, fixed, starts, group_cols, n
+        R, G, nf = rows.size, group_cols.shape[0], fixed.size
+        sizes = np.diff(np.append(starts, R))
+        #: group of each row, its place in the group's run, the longest run
+        self.group = np.repeat(np.arange(G), sizes)
+        self.pos = np.arange(R) - starts[self.group]
+        self.run = int(sizes.max(initial=0))
+        #: columns of every value, (R, nf + ng)
+        self.cols = np.concatenate([np.broadcast_to(fixed, (R, nf)), group_cols[self.group]], axis=1)
+        # flat indices into the (n, n) normal matrix: fixed x fixed; every column of a group's
+        # rows x its group columns; the group columns x fixed
+        self.ff = (fixed[:, None] * n + fixed[None, :]).ravel()
+        gc = np.concatenate([np.broadcast_to(fixed, (G, nf)), group_cols], axis=1)
+        self.xg = (gc[:, :, None] * n + group_cols[:, None, :]).ravel()
+        self.gf = (group_cols[:, :, None] * n + fixed[None, None, :]).ravel()
+
+
+@dataclass(frozen=True)
+class JacobianBlock:
+    """One row block of a :class:`BlockJacobian`: its :class:`BlockLayout` and its values
+    ``(R, nf + ng)``, the ``nf`` fixed columns first, then the group's ``ng``."""
+
+    layout: BlockLayout
+    values: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BlockJacobian:
+    """A sparse Jacobian as :class:`JacobianBlock` row blocks, over the columns ``free`` of an
+    ``n``-parameter vector: ``shape = (m, free.size)``.
+
+    Its normal matrix is formed from the blocks (:meth:`normal_equations`): per block one dense
+    product of the fixed columns, and the products of each group's columns with every column of
+    its rows as one batched product over the groups (the rows padded to the longest run). On the
+    rendered rig sample's joint problem (3996 x 121) ~0.7 ms where the dense ``J^T J`` took
+    3.4 ms and the dense Jacobian's assembly 1.5 ms more (``np.add.reduceat`` over the rows'
+    outer products took 6x as long as the batched product).
+    """
+
+    blocks: tuple[JacobianBlock, ...]
+    m: int
+    n: int
+    free: NDArray[np.int64]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(m, free.size)``."""
+        return self.m, int(self.free.size)
+
+    def normal_equations(self, r: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``J^T J`` (dense) and ``J^T r`` over the free columns, for residuals ``r`` (m,)."""
+        n = self.n
+        Af = np.zeros(n * n)
+        g = np.zeros(n)
+        for b in self.blocks:
+            lay, V = b.layout, b.values
+            nf = lay.fixed.size
+            rr = r[lay.rows]
+            Vf = V[:, :nf]
+            Af[lay.ff] += (Vf.T @ Vf).ravel()
+            g[lay.fixed] += rr @ Vf
+            G = lay.group_cols.shape[0]
+            Vp = np.zeros((G, lay.run, V.shape[1]))
+            Vp[lay.group, lay.pos] = V
+            rp = np.zeros((G, lay.run))
+            rp[lay.group, lay.pos] = rr
+            Vg = Vp[:, :, nf:]
+            Og = Vp.transpose(0, 2, 1) @ Vg  # (G, nf + ng, ng)
+            Af[lay.xg] += Og.ravel()
+            Af[lay.gf] += Og[:, :nf, :].transpose(0, 2, 1).ravel()
+            g[lay.group_cols.ravel()] += (rp[:, None, :] @ Vg).ravel()
+        A = Af.reshape(n, n)
+        if self.free.size == n:
+            return A, g
+        return A[np.ix_(self.free, self.free)], g[self.free]
+
+    def cluster_scores(self, r: NDArray[np.float64], labels: NDArray[np.int64], G: int) -> NDArray[np.float64]:
+        """``S[c] = sum_{i in cluster c} r_i J_i`` (``(G, free.size)``), ``labels`` the cluster
+        (``0..G-1``) of every row."""
+        n = self.n
+        S = np.zeros(G * n)
+        for b in self.blocks:
+            lay = b.layout
+            W = b.values * r[lay.rows][:, None]
+            S += np.bincount((labels[lay.rows][:, None] * n + lay.cols).ravel(), W.ravel(), G * n)
+        return S.reshape(G, n)[:, self.free]
+
+    def toarray(self) -> NDArray[np.float64]:
+        """The dense ``(m, free.size)`` array."""
+        J = np.zeros((self.m, self.n))
+        for b in self.blocks:
+            J[b.layout.rows[:, None], b.layout.cols] = b.values
+        return J[:, self.free]
 
 
 @dataclass(frozen=True)
@@ -140,8 +274,10 @@ DENSE_NORMAL_MAX = 2_000_000
 
 
 def normal_equations(J: Any, r: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``J^T J`` (dense) and ``J^T r`` of a sparse or dense Jacobian: densely below
-    :data:`DENSE_NORMAL_MAX` entries, else by sparse products."""
+    """``J^T J`` (dense) and ``J^T r`` of a :class:`BlockJacobian` (from its blocks), a sparse or
+    a dense Jacobian: densely below :data:`DENSE_NORMAL_MAX` entries, else by sparse products."""
+    if isinstance(J, BlockJacobian):
+        return J.normal_equations(r)
     if hasattr(J, "toarray") and J.shape[0] * J.shape[1] <= DENSE_NORMAL_MAX:
         J = J.toarray()
     if hasattr(J, "toarray"):
@@ -157,7 +293,7 @@ def solution_covariance(
 
     Parameters
     ----------
-    J : sparse matrix or ndarray, shape (m, n)
+    J : BlockJacobian, sparse matrix or ndarray, shape (m, n)
         Jacobian of the residuals at the solution (free parameters only).
     r : ndarray, shape (m,)
         Residuals at the solution.
@@ -192,9 +328,12 @@ def solution_covariance(
     labels, g = np.unique(np.asarray(clusters), return_inverse=True)
     G = labels.size
     # scores per cluster: S = C^T diag(r) J, C the (m, G) cluster indicator
-    C = csr_matrix((np.asarray(r, np.float64), (g, np.arange(m))), shape=(G, m))
-    S = C @ J
-    S = S.toarray() if hasattr(S, "toarray") else np.asarray(S)
+    if isinstance(J, BlockJacobian):
+        S = J.cluster_scores(np.asarray(r, np.float64), g.astype(np.int64), G)
+    else:
+        C = csr_matrix((np.asarray(r, np.float64), (g, np.arange(m))), shape=(G, m))
+        S = C @ J
+        S = S.toarray() if hasattr(S, "toarray") else np.asarray(S)
     meat = S.T @ S * (G / max(1, G - 1)) * ((m - 1) / dof)
     cov_cluster = inv @ meat @ inv
     return cov_iid, cov_cluster, math.sqrt(sigma2)

@@ -17,7 +17,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from camoptics.calibration import distortion as _dist
 from camoptics.calibration.models import CameraModel
-from camoptics.calibration.rig.bundle import DENSE_NORMAL_MAX, LMResult, levenberg_marquardt, solution_covariance
+from camoptics.calibration.rig.bundle import (
+    BlockJacobian,
+    BlockLayout,
+    JacobianBlock,
+    LMResult,
+    levenberg_marquardt,
+    solution_covariance,
+)
 from camoptics.calibration.rig.init import camera_spanning_tree, init_camera
 from camoptics.calibration.rig.model import RigCalibration, RigCamera
 from camoptics.calibration.rig.observations import CameraObservations, natural_key
@@ -79,7 +86,9 @@ class _Problem:
     ) -> None:
         self.cam, self.frame, self.point, self.obs = cam_idx, frame_idx, point_idx, observed
         self.by_cam = [np.flatnonzero(cam_idx == c) for c in range(self.C)]
-        self._jac_struct: dict[bytes, tuple[Any, ...]] = {}
+        # each camera's observations by frame: the rows of its Jacobian block
+        self.by_cam_frame = [sel[np.argsort(frame_idx[sel], kind="stable")] for sel in self.by_cam]
+        self._blocks: dict[int, BlockLayout] = {}
 
     def pack(
         self,
@@ -156,14 +165,17 @@ class _Problem:
         # trust-region solver stepping back instead of failing
         return np.nan_to_num(r, nan=1e4, posinf=1e4, neginf=-1e4)
 
-    def jacobian(self, x: NDArray[np.float64], free: NDArray[np.bool_] | None = None) -> Any:
+    def jacobian(self, x: NDArray[np.float64], free: NDArray[np.bool_] | None = None) -> BlockJacobian:
         """Analytic Jacobian of :meth:`residuals` (``(2 m, n)``, rows x/y interleaved; only the
-        ``free`` columns when given): a dense array up to
-        :data:`camoptics.calibration.rig.bundle.DENSE_NORMAL_MAX` entries, else sparse CSR.
+        ``free`` columns when given), as one
+        :class:`~camoptics.calibration.rig.bundle.JacobianBlock` per camera: its observations'
+        rows sorted by frame, the camera's intrinsics, extrinsics and the board warp their fixed
+        columns, the frame's board pose their group's.
 
         One projection with derivatives per camera, of all its observations at once
-        (:func:`camoptics.calibration.uncertainty.project_with_jacobians` at the identity pose, so
-        its ``d/dtvec`` is ``dq/dX_cam``), chained in numpy to the poses through
+        (``cv2.projectPoints`` / ``cv2.fisheye.projectPoints`` at the identity pose, as
+        :func:`camoptics.calibration.uncertainty.project_with_jacobians`, so its ``d/dtvec`` is
+        ``dq/dX_cam``), chained in numpy to the poses through
         ``X_cam = R_c (R_b X_board + t_b) + t_c``: ``dX_cam/dt_c = I``, ``dX_cam/dr_c =
         dR_c/dr_c X_ref``, ``dX_cam/dt_b = R_c``, ``dX_cam/dr_b = R_c dR_b/dr_b X_board`` and
         ``dX_cam/dw = R_c R_b e_z basis`` (rotation derivatives:
@@ -171,90 +183,90 @@ class _Problem:
         made one ``cv2.projectPoints`` and one ``cv2.composeRT`` call per view (27 on the
         rendered sample, 12 ms a Jacobian against 2 ms now).
         """
-        from scipy.sparse import csr_matrix
-
-        from camoptics.calibration.uncertainty import project_with_jacobians
-
         b = x[self.board_off : self.warp_off].reshape(self.F, 6)
         Rb = rotation_matrices(b[:, :3])  # (F, 3, 3)
         # dR_b/dv_k X as one matrix product per observation: (F, 3 j, 3 k, 3 l) -> (F, 9, 3)
         dRb = np.ascontiguousarray(rotation_derivatives(b[:, :3]).transpose(0, 1, 3, 2)).reshape(self.F, 9, 3)
-        Xb = self.board_points(x, self.point)  # (m, 3)
-        f = self.frame
-        X_ref = np.einsum("nij,nj->ni", Rb[f], Xb) + b[f, 3:]
-        models = self.unpack_models(x)
-        vals = []
-        zero = np.zeros(3)  # project at the identity pose: d/dtvec is then dq/dX_cam
+        blocks = []
         for c in range(self.C):
-            sel = self.by_cam[c]
+            sel = self.by_cam_frame[c]
             k = sel.size
             if k == 0:
                 continue
+            fs = self.frame[sel]
+            Xb = self.board_points(x, self.point[sel])  # (k, 3)
+            X_ref = np.einsum("nij,nj->ni", Rb[fs], Xb) + b[fs, 3:]
             if c == self.ref:
                 Rc = np.eye(3)
-                Xc = X_ref[sel]
+                Xc = X_ref
             else:
                 o = self.ext_off[c]
                 rc = x[o : o + 3]
                 Rc = rotation_matrices(rc)[0]
-                Xc = X_ref[sel] @ Rc.T + x[o + 3 : o + 6]
-            _, d_int, _, A = project_with_jacobians(models[c], zero, zero, Xc)  # A = dq/dX_cam (k, 2, 3)
+                Xc = X_ref @ Rc.T + x[o + 3 : o + 6]
+            d_int, A = _project_derivatives(self.models[c], x[self.intr_off[c] : self.intr_off[c + 1]], Xc)
             AR = (A.reshape(-1, 3) @ Rc).reshape(k, 2, 3)  # dq/dX_ref (one BLAS call, not k small ones)
-            fs = f[sel]
             parts = [d_int]
             if c != self.ref:
                 dRc = rotation_derivatives(rc)[0].transpose(0, 2, 1).reshape(9, 3)
-                parts += [A @ (X_ref[sel] @ dRc.T).reshape(k, 3, 3), A]  # dq/dr_c, dq/dt_c
-            parts += [AR @ (dRb[fs] @ Xb[sel][:, :, None]).reshape(k, 3, 3), AR]  # dq/dr_b, dq/dt_b
+                parts += [A @ (X_ref @ dRc.T).reshape(k, 3, 3), A]  # dq/dr_c, dq/dt_c
             if self.basis is not None:
                 ez = np.einsum("nij,nj->ni", AR, Rb[fs, :, 2])  # dq/d(board z)
                 parts.append(ez[:, :, None] * self.basis[self.point[sel]][:, None, :])
-            vals.append(np.concatenate(parts, axis=2).ravel())  # (k, 2, columns of this camera)
-        perm, indices, indptr, n_cols, flat = self._jacobian_structure(free)
-        data = np.concatenate(vals)[perm]
-        if 2 * self.cam.size * n_cols <= DENSE_NORMAL_MAX:  # small: dense (what the LM forms anyway)
-            J = np.zeros((2 * self.cam.size, n_cols))
-            J.ravel()[flat] = data
-            return J
-        return csr_matrix((data, indices, indptr), shape=(2 * self.cam.size, n_cols))
+            parts += [AR @ (dRb[fs] @ Xb[:, :, None]).reshape(k, 3, 3), AR]  # dq/dr_b, dq/dt_b (the group)
+            blocks.append(JacobianBlock(self._block_layout(c), np.concatenate(parts, axis=2).reshape(2 * k, -1)))
+        fidx = np.arange(self.n) if free is None else np.flatnonzero(free)
+        return BlockJacobian(tuple(blocks), 2 * self.cam.size, self.n, fidx)
 
-    def _jacobian_structure(self, free: NDArray[np.bool_] | None) -> tuple[Any, ...]:
-        """The structure of :meth:`jacobian` for the ``free`` columns: the order that takes its
-        entries (per camera: its observations, x then y, the columns of its intrinsics,
-        extrinsics, then the frame's board pose and the warp) to CSR order, the column indices,
-        row pointers, column count and the flat indices of the entries in the dense array;
-        computed once per set of observations and ``free``."""
-        key = b"" if free is None else np.asarray(free, bool).tobytes()
-        hit = self._jac_struct.get(key)
+    def _block_layout(self, c: int) -> BlockLayout:
+        """The layout of camera ``c``'s block of :meth:`jacobian` (its rows, fixed columns,
+        frames and their board-pose columns); made once per set of observations."""
+        hit = self._blocks.get(c)
         if hit is not None:
             return hit
-        rows, cols = [], []
-        for c in range(self.C):
-            sel = self.by_cam[c]
-            k = sel.size
-            if k == 0:
-                continue
-            own = list(range(self.intr_off[c], self.intr_off[c + 1]))
-            if c != self.ref:
-                own += list(range(self.ext_off[c], self.ext_off[c] + 6))
-            per_obs = [np.broadcast_to(np.array(own, dtype=np.int64), (k, len(own))),
-                       self.board_off + 6 * self.frame[sel][:, None] + np.arange(6)]  # fmt: skip
-            if self.basis is not None:
-                per_obs.append(np.broadcast_to(self.warp_off + np.arange(2), (k, 2)))
-            cc = np.concatenate(per_obs, axis=1)  # (k, columns of this camera), increasing
-            nc = cc.shape[1]
-            rows.append(np.broadcast_to(np.stack([2 * sel, 2 * sel + 1], axis=1)[:, :, None], (k, 2, nc)).ravel())
-            cols.append(np.broadcast_to(cc[:, None, :], (k, 2, nc)).ravel())
-        r, cl = np.concatenate(rows), np.concatenate(cols)
-        colmap = np.arange(self.n) if free is None else np.where(free, np.cumsum(free) - 1, -1)
-        n_cols = self.n if free is None else int(np.sum(free))
-        kept = np.flatnonzero(colmap[cl] >= 0)
-        perm = kept[np.argsort(r[kept], kind="stable")]  # by row; columns already increase in a row
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(r[perm], minlength=2 * self.cam.size))])
-        indices = colmap[cl[perm]].astype(np.int64)
-        out = (perm, indices, indptr.astype(np.int64), n_cols, r[perm] * n_cols + indices)
-        self._jac_struct[key] = out
+        sel = self.by_cam_frame[c]
+        fixed = list(range(self.intr_off[c], self.intr_off[c + 1]))
+        if c != self.ref:
+            fixed += list(range(self.ext_off[c], self.ext_off[c] + 6))
+        if self.basis is not None:
+            fixed += [self.warp_off, self.warp_off + 1]
+        rows = np.stack([2 * sel, 2 * sel + 1], axis=1).ravel()
+        fr = np.repeat(self.frame[sel], 2)
+        starts = np.flatnonzero(np.r_[True, fr[1:] != fr[:-1]])
+        group_cols = self.board_off + 6 * fr[starts][:, None] + np.arange(6)
+        out = BlockLayout(rows.astype(np.int64), np.array(fixed, np.int64), starts.astype(np.int64),
+                          group_cols.astype(np.int64), self.n)  # fmt: skip
+        self._blocks[c] = out
         return out
+
+
+def _project_derivatives(
+    model: CameraModel, params: NDArray[np.float64], X_cam: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``dq/dparams`` (k, 2, P) and ``dq/dX_cam`` (k, 2, 3) of camera-frame points through
+    ``model`` with its ``params`` replaced: :func:`camoptics.calibration.uncertainty.project_with_jacobians`
+    at the identity pose, without building the model (its checks cost 0.15 ms a camera) for
+    OpenCV's models."""
+    from camoptics.calibration.uncertainty import project_with_jacobians
+
+    zero = np.zeros(3)
+    if model.is_splined:
+        _, d_int, _, A = project_with_jacobians(model.with_params(params), zero, zero, X_cam)
+        return d_int, A
+    import cv2
+
+    K = model.K.copy()
+    K[0, 0], K[1, 1], K[0, 2], K[1, 2] = params[:4]
+    dist = np.ascontiguousarray(params[4:])
+    P = np.ascontiguousarray(X_cam)
+    n = P.shape[0]
+    if model.is_fisheye:
+        _, J = cv2.fisheye.projectPoints(P[:, None, :], zero, zero, K, dist, alpha=model.skew / float(params[0]))
+        J = J.reshape(n, 2, -1)
+        return J[:, :, 0:8], J[:, :, 11:14]
+    _, J = cv2.projectPoints(P, zero, zero, K, dist)
+    J = J.reshape(n, 2, -1)
+    return J[:, :, 6 : 6 + params.size], J[:, :, 3:6]
 
 
 def _stack_observations(
