@@ -173,10 +173,11 @@ def _quick_init(obs: CameraObservations, object_points: NDArray[np.float64]) -> 
         return None
     if _folds_among(model, pts, float(np.max(np.arctan2(np.hypot(X[:, 0], X[:, 1]), X[:, 2])))):
         return None
+    planar = bool(np.all(object_points[:, 2] == 0.0))
     for k, (ids, px) in obs.views.items():  # the other views: a pose from the model
         if k not in poses and ids.size >= 4:
             try:
-                poses[k] = _solve_pnp(model, object_points[ids], px)
+                poses[k] = _solve_pnp(model, object_points[ids], px, closed_form=planar)
             except (ValueError, cv2.error):
                 pass
     free = np.array([n not in held for n in model.param_names])
@@ -297,7 +298,7 @@ def _init_views(obs: CameraObservations, max_views: int = 8, min_views: int = 6)
 
 
 def _solve_pnp(
-    model: CameraModel, obj: NDArray[np.float64], img: NDArray[np.float64]
+    model: CameraModel, obj: NDArray[np.float64], img: NDArray[np.float64], closed_form: bool = False
 ) -> NDArray[np.float64]:
     """``T_cam_board`` from a known camera model: OpenCV's ``solvePnP`` with the model's own
     coefficients for the pinhole family and the fisheye (OpenCV's models), else undistorted to
@@ -306,10 +307,12 @@ def _solve_pnp(
     model), most of the quick initialisation's time."""
     import cv2
 
+    flags = cv2.SOLVEPNP_IPPE if closed_form else cv2.SOLVEPNP_ITERATIVE
     if model.is_fisheye:
-        good, rv, tv = cv2.fisheye.solvePnP(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), model.K, model.dist)
+        good, rv, tv = cv2.fisheye.solvePnP(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), model.K, model.dist,
+                                            flags=flags)  # fmt: skip
     elif not model.is_splined:
-        good, rv, tv = cv2.solvePnP(obj, img, model.K, model.dist, flags=cv2.SOLVEPNP_ITERATIVE)
+        good, rv, tv = cv2.solvePnP(obj, img, model.K, model.dist, flags=flags)
     else:
         xy = model.pixels_to_normalised(img)
         ok = np.all(np.isfinite(xy), axis=1)
