@@ -192,6 +192,7 @@ def levenberg_marquardt(
     max_iterations: int = 100,
     ftol: float = 1e-10,
     xtol: float = 1e-10,
+    final_jacobian: bool = True,
 ) -> LMResult:
     """Minimise ``|fun(x)|^2`` by Levenberg-Marquardt with Marquardt's diagonal scaling.
 
@@ -208,6 +209,9 @@ def levenberg_marquardt(
     ftol, xtol : float
         Stop when an accepted step lowers the cost by less than ``ftol`` relative, or changes
         ``x`` by less than ``xtol (|x| + xtol)``.
+    final_jacobian : bool
+        Evaluate the Jacobian at the solution (for its covariance). Without it ``LMResult.jac``
+        is the last one evaluated, at the point before the last step.
 
     Returns
     -------
@@ -260,10 +264,10 @@ def levenberg_marquardt(
                 mu *= nu
                 nu *= 2.0
                 if mu > 1e16:  # no step lowers the cost: at the minimum to working precision
-                    return LMResult(x, r, jac(x), it, True)
+                    return LMResult(x, r, jac(x) if final_jacobian else J, it, True)
         if converged:
             break
-    return LMResult(x, r, jac(x) if converged else J, it, converged)
+    return LMResult(x, r, jac(x) if converged and final_jacobian else J, it, converged)
 
 
 #: Largest Jacobian (rows x columns) whose normal matrix is formed densely: below it one BLAS

@@ -457,6 +457,7 @@ def calibrate_rig(
         prob.set_observations(ci[sel], fi[sel], pi[sel], ob[sel])
         with _single_threaded_blas():
             res = _solve(prob, x, free)
+        r_xy: NDArray[np.float64] | None = None
         if not outlier_rejection or rounds >= max_rounds:
             break
         prob.set_observations(ci, fi, pi, ob)
@@ -475,10 +476,11 @@ def calibrate_rig(
     with _single_threaded_blas():
         cov_iid, cov_cl, sigma = solution_covariance(res.jac, res.fun, np.repeat(prob.frame, 2))
         fidx = np.flatnonzero(free)
-        stds = [_stds(prob, x, _embed(cov_iid, fidx, prob.n))]
+        grads: dict[Any, Any] = {}  # the figures' gradients at x, shared by both covariances
+        stds = [_stds(prob, x, _embed(cov_iid, fidx, prob.n), grads)]
         method = "i.i.d. corner errors: sigma^2 (J^T J)^-1"
         if uncertainty == "cluster":
-            stds.append(_stds(prob, x, _embed(cov_cl, fidx, prob.n)))
+            stds.append(_stds(prob, x, _embed(cov_cl, fidx, prob.n), grads))
             method = ("the larger of the i.i.d. sigma^2 (J^T J)^-1 and the cluster-robust sandwich over "
                       "frames (CR1; Liang and Zeger 1986)")  # fmt: skip
         elif uncertainty == "jackknife":
@@ -486,11 +488,14 @@ def calibrate_rig(
             method = "the larger of the i.i.d. sigma^2 (J^T J)^-1 and the leave-one-frame-out jackknife"
     best_stds = _max_stds(stds)
     return _result(prob, x, best_stds, sigma, cams, (ci, fi, pi, ob), inlier, tree, rounds, board, method,
-                   stds[0]["baseline"], stds[1]["baseline"] if len(stds) > 1 else {})  # fmt: skip
+                   stds[0]["baseline"], stds[1]["baseline"] if len(stds) > 1 else {}, r_xy)  # fmt: skip
 
 
-def _solve(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.bool_], tol: float = 1e-10) -> LMResult:
-    """Levenberg-Marquardt over the free entries of ``x`` (updated in place to the solution)."""
+def _solve(
+    prob: _Problem, x: NDArray[np.float64], free: NDArray[np.bool_], tol: float = 1e-10, final_jacobian: bool = True
+) -> LMResult:
+    """Levenberg-Marquardt over the free entries of ``x`` (updated in place to the solution);
+    ``final_jacobian``: as :func:`camoptics.calibration.rig.bundle.levenberg_marquardt`'s."""
 
     def fun(xf: NDArray[np.float64]) -> NDArray[np.float64]:
         xx = x.copy()
@@ -502,7 +507,7 @@ def _solve(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.bool_], tol:
         xx[free] = xf
         return prob.jacobian(xx, free)
 
-    res = levenberg_marquardt(fun, jac, x[free], ftol=tol, xtol=tol)
+    res = levenberg_marquardt(fun, jac, x[free], ftol=tol, xtol=tol, final_jacobian=final_jacobian)
     x[free] = res.x
     return res
 
@@ -535,7 +540,7 @@ def solve_single(
     free = np.ones(prob.n, dtype=bool)
     free[: prob.intr_off[1]] = [name not in held for name in model.param_names]
     with _single_threaded_blas():  # a start for the joint solve: 1e-6 relative is enough
-        res = _solve(prob, x, free, tol=1e-6)
+        res = _solve(prob, x, free, tol=1e-6, final_jacobian=False)
     if not res.converged and not np.all(np.isfinite(res.fun)):
         raise ValueError("the single-camera solve did not converge")
     b = x[prob.board_off : prob.warp_off].reshape(prob.F, 6)
@@ -548,10 +553,14 @@ def _embed(cov_free: NDArray[np.float64], fidx: NDArray[np.int64], n: int) -> ND
     return cov
 
 
-def _stds(prob: _Problem, x: NDArray[np.float64], cov: NDArray[np.float64]) -> dict[str, Any]:
+def _stds(
+    prob: _Problem, x: NDArray[np.float64], cov: NDArray[np.float64], grads: dict[Any, Any] | None = None
+) -> dict[str, Any]:
     """1-sigma of every reported figure from a covariance of ``x``: per camera the intrinsics,
     the rotation (deg, small rotation left-multiplying R_cam_ref) and the translation (m) of
-    T_cam_ref, and every baseline (m)."""
+    T_cam_ref, and every baseline (m). ``grads`` keeps the figures' gradients at ``x`` for the
+    next covariance."""
+    grads = {} if grads is None else grads
     out: dict[str, Any] = {"intrinsics": [], "rotation": [], "translation": [], "baseline": {}}
     io = prob.intr_off
     d = np.diag(cov)
@@ -563,13 +572,18 @@ def _stds(prob: _Problem, x: NDArray[np.float64], cov: NDArray[np.float64]) -> d
             out["translation"].append(np.zeros(3))
             continue
         o = prob.ext_off[c]
-        G = _rotation_jacobian(x[o : o + 3])
+        if ("rotation", c) not in grads:
+            grads[("rotation", c)] = _rotation_jacobian(x[o : o + 3])
+        G = grads[("rotation", c)]
         cr = G @ cov[o : o + 3, o : o + 3] @ G.T
         out["rotation"].append(np.degrees(np.sqrt(np.clip(np.diag(cr), 0, None))))
         out["translation"].append(np.sqrt(np.clip(np.diag(cov)[o + 3 : o + 6], 0, None)))
     for a in range(prob.C):
         for b in range(a + 1, prob.C):
-            out["baseline"][(a, b)] = _baseline_std(prob, x, cov, a, b)
+            if ("baseline", a, b) not in grads:
+                grads[("baseline", a, b)] = _baseline_gradient(prob, x, a, b)
+            idx, g = grads[("baseline", a, b)]
+            out["baseline"][(a, b)] = float(math.sqrt(max(0.0, float(g @ cov[np.ix_(idx, idx)] @ g)))) if idx else 0.0
     return out
 
 
@@ -601,7 +615,7 @@ def _jackknife_stds(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.boo
         fr = free.copy()
         fr[prob.board_off + 6 * f : prob.board_off + 6 * f + 6] = False
         try:
-            _solve(prob, xf, fr)
+            _solve(prob, xf, fr, final_jacobian=False)
         except np.linalg.LinAlgError:
             continue
         vals = [xf[: prob.intr_off[-1]]]
@@ -693,12 +707,17 @@ def _result(
     method: str,
     baseline_iid: dict[tuple[int, int], float],
     baseline_robust: dict[tuple[int, int], float],
+    r_xy: NDArray[np.float64] | None = None,
 ) -> RigCalibration:
+    """The result; ``r_xy``: the residuals of every observation at ``x`` when the outlier
+    rejection's last round computed them."""
     models = prob.unpack_models(x)
     # residual norms of every observation (outliers included, for the counts)
     ci, fi, pi, ob = all_obs
-    prob.set_observations(ci, fi, pi, ob)
-    err = np.linalg.norm(prob.project(x) - ob, axis=1)
+    if r_xy is None:
+        prob.set_observations(ci, fi, pi, ob)
+        r_xy = prob.project(x) - ob
+    err = np.linalg.norm(r_xy, axis=1)
     out = []
     for c, cam in enumerate(cams):
         mine = ci == c
@@ -760,11 +779,12 @@ def _result(
     )
 
 
-def _baseline_std(
-    prob: _Problem, x: NDArray[np.float64], cov: NDArray[np.float64], a: int, b: int
-) -> float:
-    """1-sigma of ``|C_a - C_b|`` by first-order propagation over both cameras' extrinsics:
-    ``C = -R^T t``, ``dC/dt = -R^T``, ``dC/dr_k = -(dR/dr_k)^T t``
+def _baseline_gradient(
+    prob: _Problem, x: NDArray[np.float64], a: int, b: int
+) -> tuple[list[int], NDArray[np.float64]]:
+    """The gradient of the baseline ``|C_a - C_b|`` over both cameras' extrinsics (their indices
+    in ``x`` and the values), for its 1-sigma by first-order propagation: ``C = -R^T t``,
+    ``dC/dt = -R^T``, ``dC/dr_k = -(dR/dr_k)^T t``
     (:func:`camoptics.calibration.rig.transforms.rotation_derivatives`)."""
     idx: list[int] = []
     grads: list[NDArray[np.float64]] = []
@@ -779,7 +799,4 @@ def _baseline_std(
         dC = np.concatenate([-np.einsum("jik,j->ik", dR, x[o + 3 : o + 6]), -R.T], axis=1)  # (3, 6)
         idx += list(range(o, o + 6))
         grads.append(sign * (u @ dC))
-    if not idx:
-        return 0.0
-    g = np.concatenate(grads)
-    return float(math.sqrt(max(0.0, float(g @ cov[np.ix_(idx, idx)] @ g))))
+    return idx, (np.concatenate(grads) if grads else np.zeros(0))
