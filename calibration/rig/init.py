@@ -274,22 +274,26 @@ def _init_views(obs: CameraObservations, max_views: int = 8, min_views: int = 6)
     if len(keys) <= max_views:
         return set(keys)
     w, h = obs.image_size
-
-    def cells(k: str) -> set[tuple[int, int]]:
-        px = obs.views[k][1]
-        ix = np.clip((px[:, 0] / w * 10).astype(int), 0, 9)
-        iy = np.clip((px[:, 1] / h * 10).astype(int), 0, 9)
-        return set(zip(ix.tolist(), iy.tolist(), strict=True))
-
-    cover = {k: cells(k) for k in keys}
-    todo = set().union(*cover.values())
+    # each view's covered cells as the bits of an integer (cell 10 ix + iy)
+    view = np.concatenate([np.full(obs.views[k][1].shape[0], i) for i, k in enumerate(keys)])
+    px = np.concatenate([obs.views[k][1] for k in keys])
+    ix = np.clip((px[:, 0] / w * 10).astype(int), 0, 9)
+    iy = np.clip((px[:, 1] / h * 10).astype(int), 0, 9)
+    masks = [0] * len(keys)
+    for code in np.unique(100 * view + 10 * ix + iy).tolist():
+        masks[code // 100] |= 1 << (code % 100)
+    cover = dict(zip(keys, masks, strict=True))
+    size = {k: obs.views[k][0].size for k in keys}
+    todo = 0
+    for m in masks:
+        todo |= m
     chosen: list[str] = []
     while todo and len(chosen) < len(keys):
-        k = max((k for k in keys if k not in chosen), key=lambda k: (len(cover[k] & todo), obs.views[k][0].size))
+        k = max((k for k in keys if k not in chosen), key=lambda k: ((cover[k] & todo).bit_count(), size[k]))
         if not cover[k] & todo:
             break
         chosen.append(k)
-        todo -= cover[k]
+        todo &= ~cover[k]
     rest = [k for k in keys if k not in chosen]
     need = max(0, min_views - len(chosen))
     if need and rest:

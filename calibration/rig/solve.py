@@ -722,10 +722,12 @@ def _result(
     for c, cam in enumerate(cams):
         mine = ci == c
         good = mine & inlier
-        per_view = {}
-        for f in np.unique(fi[good]):
-            s = good & (fi == f)
-            per_view[prob.keys[int(f)]] = float(np.sqrt(np.mean(err[s] ** 2)))
+        # per view: its inliers' errors in observation order (a stable sort by frame), split
+        idx = np.flatnonzero(good)
+        idx = idx[np.argsort(fi[idx], kind="stable")]
+        frames, starts = np.unique(fi[idx], return_index=True)
+        per_view = {prob.keys[int(f)]: float(np.sqrt(np.mean(e**2)))
+                    for f, e in zip(frames, np.split(err[idx], starts[1:]), strict=True)}  # fmt: skip
         intr_std, rot_sd, t_sd = stds["intrinsics"][c], stds["rotation"][c], stds["translation"][c]
         out.append(
             RigCamera(
