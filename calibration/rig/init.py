@@ -216,25 +216,35 @@ def _fisheye_init(
     w, h = size
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
 
+    # the views' pixels stacked once: the per-point maths of all views in one pass a focal length
+    ends = np.cumsum([p.shape[0] for p in img])
+    starts = ends - np.array([p.shape[0] for p in img])
+    px_all = np.concatenate(img)
+
     def posed(f: float, n: int = 4) -> tuple[float, list[NDArray[np.float64]], list[NDArray[np.float64]]]:
         """Sum of squared pixel residuals of the first ``n`` views posed at focal length ``f``."""
-        ss, rvs, tvs = 0.0, [], []
-        for o, px in list(zip(obj, img, strict=True))[:n]:
-            xn = (px - c) / f
-            th = np.hypot(xn[:, 0], xn[:, 1])
-            if th.max() > 1.4:
-                return math.inf, [], []
-            u = xn * (np.tan(th) / np.where(th > 0, th, 1.0))[:, None]
-            ok, rv, tv = cv2.solvePnP(o, u, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+        n = min(n, len(img))
+        px = px_all[: ends[n - 1]]
+        xn = (px - c) / f
+        th = np.hypot(xn[:, 0], xn[:, 1])
+        if th.max() > 1.4:
+            return math.inf, [], []
+        u = xn * (np.tan(th) / np.where(th > 0, th, 1.0))[:, None]
+        rvs, tvs, Xs = [], [], []
+        for o, a, b in zip(obj[:n], starts[:n], ends[:n], strict=True):
+            ok, rv, tv = cv2.solvePnP(o, u[a:b], np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
             if not ok:
                 return math.inf, [], []
             rv, tv = np.asarray(rv, np.float64).ravel(), np.asarray(tv, np.float64).ravel()
-            X = o @ transform_from_rvec(rv, tv)[:3, :3].T + tv
-            rho = np.hypot(X[:, 0], X[:, 1])
-            q = c + f * (np.arctan2(rho, X[:, 2]) / np.where(rho > 0, rho, 1.0))[:, None] * X[:, :2]
-            ss += float(np.sum((q - px) ** 2))
+            Xs.append(o @ transform_from_rvec(rv, tv)[:3, :3].T + tv)
             rvs.append(rv)
             tvs.append(tv)
+        X = np.concatenate(Xs)
+        rho = np.hypot(X[:, 0], X[:, 1])
+        d2 = (c + f * (np.arctan2(rho, X[:, 2]) / np.where(rho > 0, rho, 1.0))[:, None] * X[:, :2] - px) ** 2
+        ss = 0.0
+        for a, b in zip(starts[:n], ends[:n], strict=True):
+            ss += float(np.sum(d2[a:b]))
         return ss, rvs, tvs
 
     f0 = min(w, h) / math.pi
