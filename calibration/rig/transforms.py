@@ -101,6 +101,8 @@ def rotation_derivatives(rvecs: ArrayLike) -> NDArray[np.float64]:
     (below 1e-8 rad, where the compact form loses its digits, to first order).
     """
     v = np.asarray(rvecs, dtype=np.float64).reshape(-1, 3)
+    if v.shape[0] == 1:  # one vector (the camera poses): scalar maths, 20 us against numpy's 250
+        return _rotation_derivative(v[0])
     R = rotation_matrices(v)
     t2 = np.einsum("ni,ni->n", v, v)
     small = t2 < 1e-16
@@ -115,6 +117,29 @@ def rotation_derivatives(rvecs: ArrayLike) -> NDArray[np.float64]:
     if np.any(small):
         D[small] = _skew(np.eye(3))
     return D.transpose(0, 2, 3, 1)
+
+
+def _rotation_derivative(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`rotation_derivatives` of one vector, shape (1, 3, 3, 3), in scalar maths."""
+    x, y, z = (float(c) for c in v)
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-16:
+        return _skew(np.eye(3)).transpose(1, 2, 0)[None].copy()
+    R = rotation_matrices(v)[0].tolist()
+    out = np.empty((3, 3, 3))  # (k, a, b) = dR_ab / dv_k
+    for k, vk in enumerate((x, y, z)):
+        # c = column k of I - R; w = v x c
+        c0, c1, c2 = (float(k == 0) - R[0][k], float(k == 1) - R[1][k], float(k == 2) - R[2][k])
+        w0, w1, w2 = y * c2 - z * c1, z * c0 - x * c2, x * c1 - y * c0
+        # M = v_k [v]x + [w]x
+        M = ((0.0, -(vk * z + w2), vk * y + w1),
+             (vk * z + w2, 0.0, -(vk * x + w0)),
+             (-(vk * y + w1), vk * x + w0, 0.0))  # fmt: skip
+        for a in range(3):
+            ma0, ma1, ma2 = M[a]
+            for b in range(3):
+                out[k, a, b] = (ma0 * R[0][b] + ma1 * R[1][b] + ma2 * R[2][b]) / t2
+    return out.transpose(1, 2, 0)[None]
 
 
 def transform_from_rvec(rvec: ArrayLike, t: ArrayLike) -> NDArray[np.float64]:
