@@ -6,9 +6,11 @@ The solver is Levenberg-Marquardt as Madsen et al. give it [1]_, on the sparse s
 bundle adjustment [2]_; the covariance is the cluster-robust sandwich of Liang and Zeger [3]_.
 The rig problem is small in parameters (9-15 intrinsics a camera, 6 a camera pose, 6 a board
 pose: a few hundred) and large in residuals (thousands), with a sparse Jacobian. The normal
-matrix ``J^T J`` is therefore formed (by one dense product up to :data:`DENSE_NORMAL_MAX` Jacobian
-entries, by sparse products beyond) and solved densely: each iteration costs one analytic
-Jacobian and a Cholesky factorisation of a few-hundred-square matrix.
+matrix ``J^T J`` is therefore formed and solved densely: each iteration costs one analytic
+Jacobian and a Cholesky factorisation of a few-hundred-square matrix. The rig's Jacobian comes
+as a :class:`BlockJacobian` (per camera, its rows with the camera's columns and the board pose
+of each row's frame), whose normal matrix is formed from the blocks; a sparse or dense Jacobian
+by one dense product up to :data:`DENSE_NORMAL_MAX` entries, by sparse products beyond.
 :func:`scipy.optimize.least_squares` with ``jac_sparsity`` spent most of its time in finite
 differences and in LSMR's inner iterations (measured on the 3-camera benchmark rig: 2.9 of its
 3.7 s in LSMR, 0.8 s in finite differences).
@@ -174,8 +176,8 @@ class BlockJacobian:
 
 @dataclass(frozen=True)
 class LMResult:
-    """Result of :func:`levenberg_marquardt`: the solution, its residuals and Jacobian (sparse,
-    free columns), the iterations and whether a convergence test was met."""
+    """Result of :func:`levenberg_marquardt`: the solution, its residuals and Jacobian (as
+    ``jac`` returned it), the iterations and whether a convergence test was met."""
 
     x: NDArray[np.float64]
     fun: NDArray[np.float64]
@@ -202,7 +204,7 @@ def levenberg_marquardt(
         Residuals ``(m,)``; a non-finite entry makes a step fail (it is retried with more
         damping).
     jac : callable
-        Jacobian ``(m, n)``, a scipy sparse matrix or an array.
+        Jacobian ``(m, n)``: a :class:`BlockJacobian`, a scipy sparse matrix or an array.
     x0 : ndarray, shape (n,)
     max_iterations : int
         Jacobian evaluations at most.

@@ -260,11 +260,12 @@ def _project_derivatives(
     dist = np.ascontiguousarray(params[4:])
     P = np.ascontiguousarray(X_cam)
     n = P.shape[0]
+    J: NDArray[np.float64]  # OpenCV's stubs type arrays as MatLike, without the dtype
     if model.is_fisheye:
-        _, J = cv2.fisheye.projectPoints(P[:, None, :], zero, zero, K, dist, alpha=model.skew / float(params[0]))
+        _, J = cv2.fisheye.projectPoints(P[:, None, :], zero, zero, K, dist, alpha=model.skew / float(params[0]))  # type: ignore[assignment]
         J = J.reshape(n, 2, -1)
         return J[:, :, 0:8], J[:, :, 11:14]
-    _, J = cv2.projectPoints(P, zero, zero, K, dist)
+    _, J = cv2.projectPoints(P, zero, zero, K, dist)  # type: ignore[assignment]
     J = J.reshape(n, 2, -1)
     return J[:, :, 6 : 6 + params.size], J[:, :, 3:6]
 
