@@ -461,8 +461,11 @@ def calibrate_rig(
         r_xy: NDArray[np.float64] | None = None
         if not outlier_rejection or rounds >= max_rounds:
             break
-        prob.set_observations(ci, fi, pi, ob)
-        r_xy = prob.project(x) - ob
+        if sel.size == ci.size and np.all(np.abs(res.fun) < 1e4):  # every point in: the solve's residuals
+            r_xy = res.fun.reshape(-1, 2)
+        else:
+            prob.set_observations(ci, fi, pi, ob)
+            r_xy = prob.project(x) - ob
         # the single-camera solve's rule: robust per-point sigma from the coordinate MAD
         sigma_rob = 1.4826 * float(np.median(np.abs(r_xy[inlier]))) * math.sqrt(2.0)
         thr = max(outlier_sigma * sigma_rob, outlier_floor_px)
