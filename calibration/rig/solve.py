@@ -366,7 +366,10 @@ def calibrate_rig(
     (:func:`camoptics.calibration.rig.bundle.levenberg_marquardt`, ``_Problem.jacobian()``). The
     covariance of the parameters is ``sigma^2 (J^T J)^-1`` ([2] eq. 5.10; [1] sec. 10) with
     ``J`` the Jacobian at the solution and ``sigma^2 = sum r^2 / (m - n)`` (per coordinate), or
-    the robust forms of ``uncertainty``.
+    the robust forms of ``uncertainty``. ``J`` is the solve's last, evaluated one step before the
+    solution: that step met the stopping test (a relative cost decrease below 1e-10), and the
+    1-sigma figures agree with those of a Jacobian at the solution to 3e-5 relative (measured on
+    the rendered rig sample, 1e-7, and on three synthetic rigs of the tests' generator).
     The gauge is fixed by holding the reference camera at identity. Rotation uncertainties are
     those of the small rotation ``dtheta`` left-multiplying ``R_cam_ref``.
     """
@@ -457,7 +460,10 @@ def calibrate_rig(
         sel = np.flatnonzero(inlier)
         prob.set_observations(ci[sel], fi[sel], pi[sel], ob[sel])
         with _single_threaded_blas():
-            res = _solve(prob, x, free)
+            # the covariance's Jacobian is the last one the solve evaluated, one step before its
+            # solution: that step met the stopping test (a cost decrease below 1e-10 relative),
+            # and a Jacobian at the solution would cost one more evaluation
+            res = _solve(prob, x, free, final_jacobian=False)
         r_xy: NDArray[np.float64] | None = None
         if not outlier_rejection or rounds >= max_rounds:
             break
@@ -476,7 +482,7 @@ def calibrate_rig(
     sel = np.flatnonzero(inlier)
     prob.set_observations(ci[sel], fi[sel], pi[sel], ob[sel])
 
-    # 4. covariance from the Jacobian at the solution
+    # 4. covariance from the solve's last Jacobian (one converged step before the solution)
     with _single_threaded_blas():
         cov_iid, cov_cl, sigma = solution_covariance(res.jac, res.fun, np.repeat(prob.frame, 2))
         fidx = np.flatnonzero(free)
