@@ -30,6 +30,7 @@ from camoptics.calibration.rig.model import RigCalibration, RigCamera
 from camoptics.calibration.rig.observations import CameraObservations, natural_key
 from camoptics.calibration.rig.transforms import (
     invert_transform,
+    left_jacobians,
     mean_transform,
     rotation_derivatives,
     rotation_matrices,
@@ -185,8 +186,7 @@ class _Problem:
         """
         b = x[self.board_off : self.warp_off].reshape(self.F, 6)
         Rb = rotation_matrices(b[:, :3])  # (F, 3, 3)
-        # dR_b/dv_k X as one matrix product per observation: (F, 3 j, 3 k, 3 l) -> (F, 9, 3)
-        dRb = np.ascontiguousarray(rotation_derivatives(b[:, :3]).transpose(0, 1, 3, 2)).reshape(self.F, 9, 3)
+        Jb = left_jacobians(b[:, :3])  # d(R_b X)/dv_b = -[R_b X]x J_b
         blocks = []
         for c in range(self.C):
             sel = self.by_cam_frame[c]
@@ -195,7 +195,8 @@ class _Problem:
                 continue
             fs = self.frame[sel]
             Xb = self.board_points(x, self.point[sel])  # (k, 3)
-            X_ref = np.einsum("nij,nj->ni", Rb[fs], Xb) + b[fs, 3:]
+            Y = np.einsum("nij,nj->ni", Rb[fs], Xb)  # R_b X_board
+            X_ref = Y + b[fs, 3:]
             if c == self.ref:
                 Rc = np.eye(3)
                 Xc = X_ref
@@ -203,17 +204,17 @@ class _Problem:
                 o = self.ext_off[c]
                 rc = x[o : o + 3]
                 Rc = rotation_matrices(rc)[0]
-                Xc = X_ref @ Rc.T + x[o + 3 : o + 6]
+                Yc = X_ref @ Rc.T  # R_c X_ref
+                Xc = Yc + x[o + 3 : o + 6]
             d_int, A = _project_derivatives(self.models[c], x[self.intr_off[c] : self.intr_off[c + 1]], Xc)
             AR = (A.reshape(-1, 3) @ Rc).reshape(k, 2, 3)  # dq/dX_ref (one BLAS call, not k small ones)
             parts = [d_int]
-            if c != self.ref:
-                dRc = rotation_derivatives(rc)[0].transpose(0, 2, 1).reshape(9, 3)
-                parts += [A @ (X_ref @ dRc.T).reshape(k, 3, 3), A]  # dq/dr_c, dq/dt_c
+            if c != self.ref:  # dq/dr_c = A (-[R_c X_ref]x) J_c: one product for every row
+                parts += [(_cross_rows(Yc, A).reshape(-1, 3) @ left_jacobians(rc)[0]).reshape(k, 2, 3), A]
             if self.basis is not None:
                 ez = np.einsum("nij,nj->ni", AR, Rb[fs, :, 2])  # dq/d(board z)
                 parts.append(ez[:, :, None] * self.basis[self.point[sel]][:, None, :])
-            parts += [AR @ (dRb[fs] @ Xb[:, :, None]).reshape(k, 3, 3), AR]  # dq/dr_b, dq/dt_b (the group)
+            parts += [_cross_rows(Y, AR) @ Jb[fs], AR]  # dq/dr_b, dq/dt_b (the group)
             blocks.append(JacobianBlock(self._block_layout(c), np.concatenate(parts, axis=2).reshape(2 * k, -1)))
         fidx = np.arange(self.n) if free is None else np.flatnonzero(free)
         return BlockJacobian(tuple(blocks), 2 * self.cam.size, self.n, fidx)
@@ -238,6 +239,14 @@ class _Problem:
                           group_cols.astype(np.int64), self.n)  # fmt: skip
         self._blocks[c] = out
         return out
+
+
+def _cross_rows(Y: NDArray[np.float64], A: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``A_n (-[Y_n]x)`` for every ``n``: the rows of ``A`` (n, 2, 3) crossed into ``Y`` (n, 3),
+    ``a^T (-[y]x) = (y x a)^T``."""
+    y0, y1, y2 = Y[:, None, 0], Y[:, None, 1], Y[:, None, 2]
+    a0, a1, a2 = A[:, :, 0], A[:, :, 1], A[:, :, 2]
+    return np.stack([y1 * a2 - y2 * a1, y2 * a0 - y0 * a2, y0 * a1 - y1 * a0], axis=-1)
 
 
 def _project_derivatives(

@@ -119,6 +119,25 @@ def rotation_derivatives(rvecs: ArrayLike) -> NDArray[np.float64]:
     return D.transpose(0, 2, 3, 1)
 
 
+def left_jacobians(rvecs: ArrayLike) -> NDArray[np.float64]:
+    """The left Jacobians of SO(3), shape (N, 3, 3), of Rodrigues vectors ``v`` (N, 3):
+    ``J = I + (1 - cos t) / t^2 [v]x + (t - sin t) / t^3 [v]x^2``, ``t = |v|`` (their Taylor
+    series below 1e-4 rad).
+
+    ``d(R(v) X) / dv = -[R(v) X]x J(v)``: the derivative of a rotated point by one small matrix
+    product per rotation instead of the three matrices of :func:`rotation_derivatives` per point
+    (T. D. Barfoot, "State Estimation for Robotics", Cambridge University Press, 2017, eq. 7.86).
+    """
+    v = np.asarray(rvecs, dtype=np.float64).reshape(-1, 3)
+    t2 = np.einsum("ni,ni->n", v, v)
+    small = t2 < 1e-8
+    t = np.sqrt(np.where(small, 1.0, t2))
+    a = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / (t * t))
+    b = np.where(small, 1.0 / 6.0 - t2 / 120.0, (t - np.sin(t)) / (t * t * t))
+    S = _skew(v)
+    return np.eye(3) + a[:, None, None] * S + b[:, None, None] * (S @ S)
+
+
 def _rotation_derivative(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`rotation_derivatives` of one vector, shape (1, 3, 3, 3), in scalar maths."""
     x, y, z = (float(c) for c in v)
