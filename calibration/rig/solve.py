@@ -142,10 +142,9 @@ class _Problem:
 
     def project(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Predicted pixels (m, 2) of every observation."""
-        Tb = self.board_poses(x)
-        X_ref = np.einsum("nij,nj->ni", Tb[self.frame, :3, :3], self.board_points(x, self.point)) + Tb[
-            self.frame, :3, 3
-        ]
+        b = x[self.board_off : self.warp_off].reshape(self.F, 6)
+        X_ref = np.einsum("nij,nj->ni", rotation_matrices(b[:, :3])[self.frame], self.board_points(x, self.point))
+        X_ref += b[self.frame, 3:]
         out = np.empty((self.cam.size, 2))
         for c in range(self.C):
             sel = self.by_cam[c]
