@@ -42,6 +42,42 @@ Paired ratio 1.34-1.47x in three runs at load 5-9 (spreads 1.31-1.62, 0.90-1.80,
 the 3-camera row 6.3-6.8x. 2x on the sample would need the normal matrix from the block
 structure (per camera and per frame) instead of a dense ``J^T J`` (~4 ms an iteration) and the
 fisheye start without its own Levenberg-Marquardt: not done.
+
+Third pass (issue 21c; before it 1.81-1.82x, spreads 1.74-1.98 and 1.72-1.92, 0.125 s ours at
+load 3.2-3.6). The Jacobian is a ``BlockJacobian`` (``camoptics.calibration.rig.bundle``): per
+camera its rows sorted by frame, the camera's intrinsics, extrinsics and the warp as the columns
+every row shares, the frame's board pose by group; the normal matrix is formed from the blocks
+(one product of the shared columns, one batched product over the frames) without a dense
+Jacobian (0.9 against 3.4 ms for the dense ``J^T J`` of the sample's 3996 x 121 problem, and no
+dense assembly). The pose-rotation columns through SO(3)'s left Jacobian (one cross product a
+row, one 3x3 product per pose); the damped step by LAPACK's Cholesky solve; the projection
+derivatives without building a ``CameraModel`` per camera and call; one rotation vector's
+``dR/dv`` in scalar maths (the baseline gradients); the views outside the single-camera start
+posed by IPPE (their refinement is the joint solve's); no Jacobian at the solution where it is
+unused (the fisheye start, the jackknife) and, for the covariance, the joint solve's last one,
+one converged step before the solution; the figures' gradients made once for both
+covariances; the solve's residuals reused by the outlier round and the result.
+Same LM iteration counts. Results: the joint solution within 1.4e-6 of its 1-sigma (parameters)
+and 1.2e-6 (``T_cam_ref`` translations), RMS to 1e-14, the same outliers; the 1-sigma figures
+within 1e-7 relative on the sample, 2.6e-5 on three synthetic rigs (the covariance's Jacobian
+one step early); measured on the sample, the sample with the warp, with fixed intrinsics and with
+the jackknife, and three synthetic rigs of the tests' generator (30 frames 0.2 px; 20 partial
+1 px; 16 warped 0.5 px).
+
+Where the time goes now (per-function timers, rendered sample, the lower-quartile run of 100,
+54 ms at load 3): the three single-camera starts 55 % (the two ``cv2.calibrateCamera`` 20 %,
+most of it OpenCV's own initialisation: with its intrinsic and extrinsic guesses it was no
+faster; the fisheye start 20 %: its Levenberg-Marquardt 10 %, the focal-length search's IPPE
+poses 5 %; the PnP of the other views 4 %, the fold checks 4 %, the view choice 2 %), the joint
+solve 27 % (its three Jacobians ~13 %, four residual evaluations ~7 %, the normal matrices ~4 %,
+the block layouts ~2 %), the two covariances, their 1-sigma figures and the result 10 % (the
+baseline reports none of them; timed because ``calibrate_rig`` returns them). Paired ratio after
+it, five runs: 2.55x (2.24-3.23) and 2.76x (1.46-5.55) at load 2.1-2.9, 2.07x (1.80-3.71), 2.74x
+(2.09-3.03) and 2.47x (2.00-2.97) at load 3.1-4.0 (the other sessions' jobs come and go within a
+run: the spreads); the 3-camera row 14.7-18.2x; the accuracy columns unchanged (rot 0.0151 deg,
+t 0.049 %; 0.1079 deg, 0.250 %). Not done: the pinhole starts without ``calibrateCamera``; the focal-length search on
+fewer poses; the residuals and the Jacobian from one projection (OpenCV's ``projectPoints``
+differs from ``rays_to_distorted`` in the last digits and does not return NaN behind a pinhole).
 """
 
 from __future__ import annotations
