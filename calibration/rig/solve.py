@@ -177,11 +177,11 @@ class _Problem:
         :func:`camoptics.calibration.uncertainty.project_with_jacobians`, so its ``d/dtvec`` is
         ``dq/dX_cam``), chained in numpy to the poses through
         ``X_cam = R_c (R_b X_board + t_b) + t_c``: ``dX_cam/dt_c = I``, ``dX_cam/dr_c =
-        dR_c/dr_c X_ref``, ``dX_cam/dt_b = R_c``, ``dX_cam/dr_b = R_c dR_b/dr_b X_board`` and
-        ``dX_cam/dw = R_c R_b e_z basis`` (rotation derivatives:
-        :func:`camoptics.calibration.rig.transforms.rotation_derivatives`). Before issue 21 it
+        -[R_c X_ref]x J(r_c)``, ``dX_cam/dt_b = R_c``, ``dX_cam/dr_b = -R_c [R_b X_board]x J(r_b)``
+        and ``dX_cam/dw = R_c R_b e_z basis`` (``J`` the left Jacobian of SO(3):
+        :func:`camoptics.calibration.rig.transforms.left_jacobians`). Before issue 21 it
         made one ``cv2.projectPoints`` and one ``cv2.composeRT`` call per view (27 on the
-        rendered sample, 12 ms a Jacobian against 2 ms now).
+        rendered sample, 12 ms a Jacobian against 1.6 ms now).
         """
         b = x[self.board_off : self.warp_off].reshape(self.F, 6)
         Rb = rotation_matrices(b[:, :3])  # (F, 3, 3)
