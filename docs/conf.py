@@ -43,7 +43,7 @@ myst_enable_extensions = ["colon_fence"]
 # -n (nitpicky): every cross-reference must resolve, except these, which have no page here: the
 # libraries we call (no intersphinx: the build needs no network), a private base class and a
 # type variable shown in a class's bases
-nitpick_ignore_regex = [(r"py:.*", r"(scipy|numpy|cv2|pyamg)(\..*)?")]
+nitpick_ignore_regex = [(r"py:.*", r"(scipy|numpy|cv2|pyamg|threadpoolctl)(\..*)?")]
 nitpick_ignore = [("py:class", "camoptics.calibration.targets._BoardBase"), ("py:obj", "camoptics.core.batch.R")]
 
 autosummary_generate = True

@@ -30,7 +30,7 @@ class CameraInit:
     warnings: tuple[str, ...] = ()
 
 
-#: Lens models initialised by :func:`_quick_init` (the rational models, whose single-camera
+#: Lens models initialised by ``_quick_init`` (the rational models, whose single-camera
 #: solve also guards against degenerate numerator / denominator terms, and the splined model take
 #: the full single-camera solve).
 QUICK_MODELS = ("opencv4", "opencv5", "fisheye")
@@ -46,8 +46,8 @@ _MIN_POINTS = 6
 def init_camera(obs: CameraObservations, object_points: NDArray[np.float64]) -> CameraInit:
     """Intrinsics and per-view ``T_cam_board`` for one camera.
 
-    For the lens models of :data:`QUICK_MODELS`, :func:`_quick_init`: OpenCV's plain solve on the
-    views of :func:`_init_views` (pinhole) or an equidistant seed refined by the rig's own
+    For the lens models of :data:`QUICK_MODELS`, ``_quick_init``: OpenCV's plain solve on the
+    views of ``_init_views`` (pinhole) or an equidistant seed refined by the rig's own
     Levenberg-Marquardt (fisheye), checked for a fold among the observations; the joint solve
     then refines every camera on all its views and rejects outliers itself. Otherwise, and when
     the quick initialisation fails or folds, calib-solve's
@@ -72,7 +72,7 @@ def init_camera(obs: CameraObservations, object_points: NDArray[np.float64]) -> 
 
 def full_init(obs: CameraObservations, object_points: NDArray[np.float64]) -> CameraInit:
     """:func:`init_camera` through calib-solve's :func:`camoptics.calibration.intrinsics.calibrate` on
-    the views of :func:`_init_views` (regularised, outlier rejection, fold check)."""
+    the views of ``_init_views`` (regularised, outlier rejection, fold check)."""
     from camoptics.calibration.detect import Detection
     from camoptics.calibration.intrinsics import calibrate
 
@@ -110,7 +110,7 @@ def _quick_init(obs: CameraObservations, object_points: NDArray[np.float64]) -> 
     distortion that folds among the observations): the full single-camera solve then runs and
     reports the problem in its own words.
 
-    Pinhole models: ``cv2.calibrateCamera`` on the views of :func:`_init_views` (Zhang's closed
+    Pinhole models: ``cv2.calibrateCamera`` on the views of ``_init_views`` (Zhang's closed
     form and OpenCV's Levenberg-Marquardt). Fisheye: :func:`_fisheye_init`. Nothing is held
     that the default (regularised) single-camera solve would not hold: for the pinhole models
     nothing, for the fisheye the terms :func:`camoptics.calibration.intrinsics.held_parameters` names
