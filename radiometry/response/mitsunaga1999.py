@@ -68,8 +68,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import isotonic_regression
 
+from camoptics.core.batch import single_threaded_blas
 from camoptics.radiometry.response._stack import (
-    blas_single_thread,
     channel_sample,
     code_weights,
     prepare_stack,
@@ -150,7 +150,7 @@ class _Pairs:
         za, zb = self.levels_ab()
         key = (self.q.astype(np.int64) * levels + za) * levels + zb
         u, inv = np.unique(key, return_inverse=True)
-        wt = np.bincount(inv.ravel(), weights=self.wt, minlength=u.size)
+        wt = np.asarray(np.bincount(inv.ravel(), weights=self.wt, minlength=u.size), dtype=np.float64)
         return _Pairs(
             (u // levels % levels) / top, (u % levels) / top, wt, (u // levels**2).astype(np.intp), levels
         )
@@ -425,7 +425,7 @@ def calibrate_mitsunaga1999(
         full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep], L))
         # the held-out half is drawn per pixel: the pairs of one pixel share its observations'
         # noise, so a split of the pairs would see a curve bent to that noise as a better fit
-        pix_half = rng.random(z.shape[0]) < 0.5
+        pix_half = rng.random(int(z.shape[0])) < 0.5
         pix_halves.append(pix_half)
         halves.append(np.broadcast_to(pix_half[:, None], wt.shape)[keep])
     # the order is chosen on two random halves of the pixels, the chosen order fitted on all of
@@ -440,7 +440,7 @@ def calibrate_mitsunaga1999(
         slice(max(lo, b + 1), min(hi, s - 1) + 1)
         for b, s in zip(stack.clip.black, stack.clip.saturation, strict=True)
     ]
-    with blas_single_thread():
+    with single_threaded_blas():
         if order is None:
             errs: dict[int, float] = {}
             for N in range(1, max_order + 1):
