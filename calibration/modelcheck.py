@@ -759,10 +759,10 @@ def check_model(
     -------
     ModelCheck
     """
-    from threadpoolctl import threadpool_limits
+    from camoptics.core.batch import single_threaded_blas
 
     # many small matrix products and decompositions: threads only contend (10x slower under load)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded_blas():
         return _check_model(calibration, observations, uncertainty_px=uncertainty_px,
                             cross_validation=cross_validation, folds=folds, z_threshold=z_threshold,
                             gain_threshold=gain_threshold, ratio_threshold=ratio_threshold,

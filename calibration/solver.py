@@ -208,9 +208,8 @@ References
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -218,6 +217,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from camoptics.calibration.models import CameraModel
+from camoptics.core.batch import single_threaded_blas
 
 __all__ = [
     "DISTORTION_PRIOR_SIGMA",
@@ -228,7 +228,6 @@ __all__ = [
     "board_extent",
     "distortion_prior",
     "refine",
-    "single_threaded_blas",
     "warp_basis",
     "warped",
 ]
@@ -683,20 +682,6 @@ def _levenberg_marquardt(
         if not improved:
             break
     return x, cost, nfev
-
-
-@contextlib.contextmanager
-def single_threaded_blas() -> Iterator[None]:
-    """One BLAS thread: the small dense factorisations of a calibration are several times
-    slower with OpenBLAS threads spinning on a loaded machine (measured: a 180-parameter
-    Cholesky took 42 ms with threads on a busy 2-core machine, under 1 ms without)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - a dependency; without it the solve is only slower
-        yield
-        return
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
 
 
 def _rodrigues(rvec: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -58,6 +58,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from camoptics.calibration.models import CameraModel
+from camoptics.core.batch import single_threaded_blas
 
 __all__ = [
     "NAMED_POINTS",
@@ -489,12 +490,10 @@ def parameter_covariance(
     ``Var(b) = sigma^2 (J^T J)^-1`` (mrcal, uncertainty.html, [1]; Hartley-Zisserman 5.2.4).
     The inverse is taken of the *whole* normal matrix with columns scaled to unit norm (for
     conditioning); the intrinsics' block of it is their marginal covariance. It runs with one BLAS
-    thread (:func:`camoptics.calibration.solver.single_threaded_blas`): the matrices are small
+    thread (:func:`camoptics.core.batch.single_threaded_blas`): the matrices are small
     (a few hundred parameters), and OpenBLAS's threads spinning on a loaded machine made this
     call 10-100x slower (7 ms idle, 80-700 ms at a load of 5-10 in ``python -m benchmarks``).
     """
-    from camoptics.calibration.solver import single_threaded_blas
-
     with single_threaded_blas():
         return _parameter_covariance(
             model, rvecs, tvecs, object_points, image_points, inlier_masks, sigma_px=sigma_px,

@@ -30,7 +30,9 @@ __all__ = [
     "failures_summary",
     "in_worker",
     "run_batch",
+    "single_threaded_blas",
     "thread_pool",
+    "threadpool_controller",
     "worker_mode",
 ]
 
@@ -98,6 +100,51 @@ def thread_pool(workers: int, name: str = "camoptics") -> ThreadPoolExecutor:
     if key not in _THREAD_POOLS:
         _THREAD_POOLS[key] = ThreadPoolExecutor(max_workers=key[1], thread_name_prefix=name)
     return _THREAD_POOLS[key]
+
+
+_CONTROLLER: list[Any] = []  # one threadpoolctl.ThreadpoolController, made on first use
+
+
+def threadpool_controller() -> Any | None:
+    """The process's :class:`threadpoolctl.ThreadpoolController`, made once; ``None`` without
+    threadpoolctl.
+
+    ``threadpool_limits`` parses the process's memory map at every call (1-3 ms, as much as the
+    small solve it wraps); a controller found once costs ~10 us a limit. SciPy is imported first,
+    so that its own OpenBLAS is loaded and seen beside NumPy's.
+
+    Returns
+    -------
+    threadpoolctl.ThreadpoolController or None
+    """
+    if not _CONTROLLER:
+        try:
+            import scipy.linalg  # noqa: F401  (loads SciPy's OpenBLAS, which the limits must reach)
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - a dependency; without it only slower
+            return None
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0]
+
+
+def single_threaded_blas() -> contextlib.AbstractContextManager[Any]:
+    """One BLAS thread inside the block (every BLAS library the process loaded).
+
+    The dense factorisations of a calibration, a rig solve or a response curve are small (a few
+    hundred unknowns), and OpenBLAS's threads spinning on a loaded machine made them 10-100x
+    slower than one thread (measured: a 180-parameter Cholesky 42 ms with threads on a busy
+    2-core machine, under 1 ms without; lsmr's small dot products in a 40-frame rig 58 s against
+    2.4 s).
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+        The limit (threadpoolctl's), restored on exit; a no-op without threadpoolctl.
+    """
+    controller = threadpool_controller()
+    if controller is None:  # pragma: no cover
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")
 
 
 def in_worker() -> bool:

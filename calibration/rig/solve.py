@@ -6,10 +6,9 @@ and [2] cited here are those of :mod:`camoptics.calibration.rig`).
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -29,6 +28,7 @@ from camoptics.calibration.rig.transforms import (
     rotation_vectors,
     transform_from_rvec,
 )
+from camoptics.core.batch import single_threaded_blas
 
 
 class _Problem:
@@ -387,7 +387,7 @@ def calibrate_rig(
     )
 
     # 1. single-camera initialisation
-    with _single_threaded_blas():  # small decompositions in each solve: threads only contend
+    with single_threaded_blas():  # small decompositions in each solve: threads only contend
         inits = [init_camera(c, P) for c in cams]
     models = [it.model for it in inits]
     poses = [it.poses for it in inits]
@@ -443,7 +443,7 @@ def calibrate_rig(
         rounds += 1
         sel = np.flatnonzero(inlier)
         prob.set_observations(ci[sel], fi[sel], pi[sel], ob[sel])
-        with _single_threaded_blas():
+        with single_threaded_blas():
             res = _solve(prob, x, free)
         if not outlier_rejection or rounds >= max_rounds:
             break
@@ -460,7 +460,7 @@ def calibrate_rig(
     prob.set_observations(ci[sel], fi[sel], pi[sel], ob[sel])
 
     # 4. covariance from the Jacobian at the solution
-    with _single_threaded_blas():
+    with single_threaded_blas():
         cov_iid, cov_cl, sigma = solution_covariance(res.jac, res.fun, np.repeat(prob.frame, 2))
         fidx = np.flatnonzero(free)
         stds = [_stds(prob, x, _embed(cov_iid, fidx, prob.n))]
@@ -522,7 +522,7 @@ def solve_single(
     x = prob.pack([model], [np.eye(4)], [transform_from_rvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)])
     free = np.ones(prob.n, dtype=bool)
     free[: prob.intr_off[1]] = [name not in held for name in model.param_names]
-    with _single_threaded_blas():  # a start for the joint solve: 1e-6 relative is enough
+    with single_threaded_blas():  # a start for the joint solve: 1e-6 relative is enough
         res = _solve(prob, x, free, tol=1e-6)
     if not res.converged and not np.all(np.isfinite(res.fun)):
         raise ValueError("the single-camera solve did not converge")
@@ -629,27 +629,6 @@ def _jackknife_stds(prob: _Problem, x: NDArray[np.float64], free: NDArray[np.boo
 def _centre(prob: _Problem, x: NDArray[np.float64], c: int) -> NDArray[np.float64]:
     T = prob.cam_pose(x, c)
     return -T[:3, :3].T @ T[:3, 3]
-
-
-_BLAS_CONTROLLER: list[Any] = []  # one threadpoolctl.ThreadpoolController, made on first use
-
-
-@contextlib.contextmanager
-def _single_threaded_blas() -> Iterator[None]:
-    """One BLAS thread for the solve: lsmr's many small dot products are ~20x slower with
-    OpenBLAS threads spinning on a loaded machine (measured: 58 s vs 2.4 s, 40-frame rig).
-
-    The controller is made once: ``threadpool_limits`` scans the loaded libraries at every call
-    (3 ms; five calls a rig solve)."""
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # optional: without it the solve is only slower
-        yield
-        return
-    if not _BLAS_CONTROLLER:
-        _BLAS_CONTROLLER.append(ThreadpoolController())
-    with _BLAS_CONTROLLER[0].limit(limits=1, user_api="blas"):
-        yield
 
 
 def _rotation_jacobian(rvec: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -84,11 +84,11 @@ def bilateral_integration(
     info : dict with ``iterations``, ``energy``, ``discontinuity_pairs`` (pairs whose total weight
         fell below 0.1 of a smooth pair's) and the per-pixel forward weights ``weights`` (2, H, W)
     """
-    from threadpoolctl import threadpool_limits
+    from camoptics.core.batch import single_threaded_blas
 
     # CG's vector operations are small: one BLAS thread (a shared 2-core machine ran the
     # 25k-pixel DiLiGenT cow 129 s with OpenBLAS's pool spinning, far less with one thread).
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded_blas():
         return _bilateral_integration(g, scale, mask, k=k, iterations=iterations, tol=tol)
 
 

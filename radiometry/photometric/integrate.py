@@ -178,9 +178,10 @@ def _lsq(
     elif solver in ("amg", "auto"):
         import pyamg
         from scipy.sparse.linalg import cg
-        from threadpoolctl import threadpool_limits
 
-        with threadpool_limits(limits=1, user_api="blas"):
+        from camoptics.core.batch import single_threaded_blas
+
+        with single_threaded_blas():
             ml = pyamg.ruge_stuben_solver(A, max_coarse=400, coarse_solver="splu")
             z, _ = cg(A, rhs, M=ml.aspreconditioner(cycle="V"), rtol=1e-12, maxiter=500)
     else:

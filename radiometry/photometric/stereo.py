@@ -59,8 +59,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from threadpoolctl import threadpool_limits
 
+from camoptics.core.batch import single_threaded_blas, threadpool_controller
 from camoptics.radiometry.photometric.hayakawa1994 import AMBIGUITY, hayakawa_factorisation
 from camoptics.radiometry.photometric.intensities import (
     estimate_intensities as _estimate_strengths,
@@ -399,7 +399,7 @@ def photometric_stereo(
         # The solvers' BLAS calls are small ((K, P) x (P, 9)-sized): one BLAS thread is 2-4x
         # faster than OpenBLAS's pool on a shared 2-core machine (DiLiGenT ball, robust 1.5 ->
         # 0.45 s), and the caller's own limits are restored on exit.
-        with threadpool_limits(limits=1, user_api="blas"):
+        with single_threaded_blas():
             sol, S, gray, col, ambiguity, info, strengths = _solve_gathered(
                 stack, S, idx_all, gains, gw, method, table, estimate_intensities, options
             )
@@ -478,7 +478,7 @@ def _check_lamps(
     gray = gather_readings(stack, idx, gains, gw).gray
     if not np.any(gray > 0):
         return None
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded_blas():
         e = np.ones(len(S))
         for _ in range(2):  # two closed-form rounds on the rank-trimmed inliers
             Me = (gray / e[:, None]).astype(np.float32)
@@ -534,20 +534,16 @@ def _finish(
     n_used[idx] = np.where(fl & FLAG_FEW_READINGS, k, count)
 
 
-_CONTROLLER: list[Any] = []  # one threadpoolctl.ThreadpoolController, made on first use
-
-
 def _blas_threads() -> int:
     """How many threads the BLAS may use now (respects ``threadpoolctl`` limits), >= 1.
 
     The libraries are found once (``threadpool_info()`` parses the process's memory map, about
     1 ms a call); their thread counts are read on every call, so a caller's limits count.
     """
-    from threadpoolctl import ThreadpoolController
-
-    if not _CONTROLLER:
-        _CONTROLLER.append(ThreadpoolController())
-    counts = [lib.num_threads for lib in _CONTROLLER[0].lib_controllers if lib.user_api == "blas"]
+    controller = threadpool_controller()
+    if controller is None:  # pragma: no cover
+        return 1
+    counts = [lib.num_threads for lib in controller.lib_controllers if lib.user_api == "blas"]
     return max(1, min(min(counts) if counts else 1, os.cpu_count() or 1))
 
 
@@ -713,7 +709,7 @@ def _ls_streamed(
         for s in part:
             block(s)
 
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_threaded_blas():
         if workers <= 1:
             run(starts)
         else:  # one contiguous run of blocks per thread: no per-block hand-over

@@ -17,7 +17,6 @@ paper) build on it. The pieces every method shares, so that they see the same da
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,7 +29,6 @@ from camoptics.radiometry.response.curve import code_range_levels, level_positio
 __all__ = [
     "ClipLevels",
     "Stack",
-    "blas_single_thread",
     "channel_sample",
     "check_times",
     "clip_histograms",
@@ -46,26 +44,6 @@ __all__ = [
     "sample_matrix",
     "sample_pixels",
 ]
-
-_CONTROLLER: Any = None
-
-
-def blas_single_thread() -> contextlib.AbstractContextManager[Any]:
-    """Limit BLAS to one thread (threadpoolctl, when installed) for the small dense solves.
-
-    The systems here are at most 1024 x 1024; OpenBLAS's thread start-up then costs more than the
-    work, and on a loaded machine it was measured 10x slower than one thread. The controller is
-    built once (its library scan costs ~0.5 ms; a limit on it then costs ~10 us).
-    """
-    global _CONTROLLER
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # a dependency, but keep working where it is missing
-        return contextlib.nullcontext()
-    if _CONTROLLER is None:
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
-
 
 def default_levels(bit_depth: int) -> int:
     """Levels a curve is fitted on: one per code up to 10 bits, else 1024 bins of codes."""

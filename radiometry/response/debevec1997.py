@@ -53,8 +53,8 @@ import scipy.linalg.lapack
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import nnls
 
+from camoptics.core.batch import single_threaded_blas
 from camoptics.radiometry.response._stack import (
-    blas_single_thread,
     channel_sample,
     code_weights,
     prepare_stack,
@@ -438,7 +438,7 @@ def calibrate_debevec1997(
     lams, kappas = [], []
     scale = 2**stack.bit_depth / stack.levels
     W = code_weights(stack.clip, stack.levels)
-    with blas_single_thread():
+    with single_threaded_blas():
         for c in range(stack.n_channels):
             z, obs, dw, idx = channel_sample(
                 stack, c, samples, rng, exclude_edges, max_observations=5 * samples

@@ -49,9 +49,9 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import isotonic_regression
 
+from camoptics.core.batch import single_threaded_blas
 from camoptics.radiometry.response._stack import (
     ClipLevels,
-    blas_single_thread,
     channel_sample,
     code_weights,
     prepare_stack,
@@ -302,7 +302,7 @@ def calibrate_robertson2003(
     scale = 2**stack.bit_depth / L
     Wr = _weights(stack.clip, L)
     Wh = code_weights(stack.clip, L)
-    with blas_single_thread():
+    with single_threaded_blas():
         for c in range(stack.n_channels):
             z, obs, dw, idx = channel_sample(stack, c, samples, rng, 0.0)
             inv_c, it, ok, lam = solve_robertson(
