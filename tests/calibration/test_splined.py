@@ -28,6 +28,22 @@ def _mrcal_python() -> str | None:
     return py if r.returncode == 0 else None
 
 
+def _mrcal_projection(tmp_path, model: CameraModel, v: np.ndarray, name: str) -> np.ndarray:
+    """mrcal's projection of rays ``v`` through ``model`` exported as ``name`` (skips without mrcal)."""
+    py = _mrcal_python()
+    if py is None:
+        pytest.skip("mrcal is not importable by /usr/bin/python3 (apt-get install python3-mrcal)")
+    path = export_camera(tmp_path / name, model, "mrcal")
+    np.save(tmp_path / "v.npy", v)
+    code = (
+        "import mrcal, numpy as np, json\n"
+        f"m = mrcal.cameramodel('{path}')\n"
+        f"print(json.dumps(mrcal.project(np.load('{tmp_path / 'v.npy'}'), *m.intrinsics()).tolist()))\n"
+    )
+    r = subprocess.run([py, "-c", code], capture_output=True, text=True, check=True)
+    return np.array(json.loads(r.stdout))
+
+
 def _model(seed: int = 0, scale: float = 0.02) -> CameraModel:
     c = np.random.default_rng(seed).normal(0, scale, CFG.n_coefficients)
     return CameraModel((640, 480), [[500.0, 0, 320.0], [0, 505.0, 240.0], [0, 0, 1]], c, CFG.name)
@@ -227,20 +243,9 @@ def test_splined_on_the_real_fisheye_is_honest_and_mrcal_projects_it(shared_data
     assert ok.sum() > 100
     assert np.mean(ratio <= 3) >= 0.95 and 0.4 < np.median(ratio) < 1.5, (np.mean(ratio <= 3), np.median(ratio))
 
-    py = _mrcal_python()
-    if py is None:
-        pytest.skip("mrcal is not importable by /usr/bin/python3 (apt-get install python3-mrcal)")
-    path = export_camera(tmp_path / "fisheye.cameramodel", cv.model_a, "mrcal")
-    pts = g[ok]
-    v = cv.model_a.unproject(pts)
-    np.save(tmp_path / "v.npy", v)
-    code = (
-        "import mrcal, numpy as np, json\n"
-        f"m = mrcal.cameramodel('{path}')\n"
-        f"print(json.dumps(mrcal.project(np.load('{tmp_path / 'v.npy'}'), *m.intrinsics()).tolist()))\n"
-    )
-    r = subprocess.run([py, "-c", code], capture_output=True, text=True, check=True)
-    assert np.max(np.abs(np.array(json.loads(r.stdout)) - cv.model_a.project(v))) < 0.01
+    v = cv.model_a.unproject(g[ok])
+    q = _mrcal_projection(tmp_path, cv.model_a, v, "fisheye.cameramodel")
+    assert np.max(np.abs(q - cv.model_a.project(v))) < 0.01
 
 
 def _corner_max(cv):
@@ -298,17 +303,7 @@ def test_splined_on_left_cross_validates_no_worse_than_opencv5_and_mrcal_project
     ok = cvs.in_data & np.isfinite(ratio)
     assert ok.sum() > 300 and np.mean(ratio[ok] <= 3) >= 0.95 and 0.4 < np.median(ratio[ok]) < 1.5
 
-    py = _mrcal_python()
-    if py is None:
-        pytest.skip("mrcal is not importable by /usr/bin/python3 (apt-get install python3-mrcal)")
-    path = export_camera(tmp_path / "left.cameramodel", cvs.model_a, "mrcal")
     X, Y = np.meshgrid(np.linspace(0, 639, 20), np.linspace(0, 479, 15))
     v = cvs.model_a.unproject(np.stack([X, Y], -1).reshape(-1, 2))
-    np.save(tmp_path / "v.npy", v)
-    code = (
-        "import mrcal, numpy as np, json\n"
-        f"m = mrcal.cameramodel('{path}')\n"
-        f"print(json.dumps(mrcal.project(np.load('{tmp_path / 'v.npy'}'), *m.intrinsics()).tolist()))\n"
-    )
-    r = subprocess.run([py, "-c", code], capture_output=True, text=True, check=True)
-    assert np.max(np.abs(np.array(json.loads(r.stdout)) - cvs.model_a.project(v))) < 0.01
+    q = _mrcal_projection(tmp_path, cvs.model_a, v, "left.cameramodel")
+    assert np.max(np.abs(q - cvs.model_a.project(v))) < 0.01
