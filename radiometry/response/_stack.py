@@ -423,7 +423,8 @@ class Stack:
         The input images in time order (not copied), for the quality figures' noise estimate.
     cache : dict
         Results derived from the stack once and read by several steps (the observation masks,
-        the sampler's value bins).
+        the sampler's value bins). Not an argument: a copy made by ``dataclasses.replace``
+        (another clip level, say) starts with an empty one.
     """
 
     levels_idx: NDArray[np.integer]
@@ -438,7 +439,7 @@ class Stack:
     shape: tuple[int, int]
     contrast: NDArray[np.float32] | None = None
     images: tuple[NDArray[Any], ...] = ()
-    cache: dict[Any, Any] = field(default_factory=dict, repr=False)
+    cache: dict[Any, Any] = field(default_factory=dict, repr=False, init=False, compare=False)
 
     @property
     def n_exposures(self) -> int:
