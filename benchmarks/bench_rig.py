@@ -72,12 +72,15 @@ poses 5 %; the PnP of the other views 4 %, the fold checks 4 %, the view choice 
 solve 27 % (its three Jacobians ~13 %, four residual evaluations ~7 %, the normal matrices ~4 %,
 the block layouts ~2 %), the two covariances, their 1-sigma figures and the result 10 % (the
 baseline reports none of them; timed because ``calibrate_rig`` returns them). Paired ratio after
-it, five runs: 2.55x (2.24-3.23) and 2.76x (1.46-5.55) at load 2.1-2.9, 2.07x (1.80-3.71), 2.74x
-(2.09-3.03) and 2.47x (2.00-2.97) at load 3.1-4.0 (the other sessions' jobs come and go within a
-run: the spreads); the 3-camera row 14.7-18.2x; the accuracy columns unchanged (rot 0.0151 deg,
-t 0.049 %; 0.1079 deg, 0.250 %). Not done: the pinhole starts without ``calibrateCamera``; the focal-length search on
-fewer poses; the residuals and the Jacobian from one projection (OpenCV's ``projectPoints``
-differs from ``rays_to_distorted`` in the last digits and does not return NaN behind a pinhole).
+it (merged with main 1b8e541), interleaved with main's in one session at load 1.9-2.8: 2.46x
+(2.41-2.70) and 2.75x (2.44-3.07) against main's 1.79x (1.67-1.87), 1.76x (1.54-1.98) and 1.73x
+(1.59-2.13); three more runs 2.79x (2.14-3.20), 2.71x (2.28-2.75), 2.41x (1.87-2.49); before the
+merge, at load 2.1-4.0, 2.07-2.76x (spreads as low as 1.46 when the other sessions' jobs came and
+went within a run). The 3-camera row 11.3-14.7x against main's 6.2-7.4x; the accuracy columns
+unchanged (rot 0.0151 deg, t 0.049 %; 0.1079 deg, 0.250 %). Not done: the pinhole starts without
+``calibrateCamera``; the focal-length search on fewer poses; the residuals and the Jacobian from
+one projection (OpenCV's ``projectPoints`` differs from ``rays_to_distorted`` in the last digits
+and gives no NaN behind a pinhole camera).
 """
 
 from __future__ import annotations
