@@ -48,7 +48,10 @@ at load 5-10 on 2 cores, and profiles of single cases):
   win: 2.0x at 24 MP, 2.1x at 48 MP, and our time grows as MP^0.25 against the baseline's
   MP^1.10. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
 - rig: ``calibrate_rig`` 0.48-0.90x ``cv2.calibrateMultiview`` at 2-8 cameras (the
-  single-camera initialisations, see bench_rig).
+  single-camera initialisations, see bench_rig). After issue 21c (the block Jacobian, see
+  bench_rig; ``--only rig``, 2026-12-17, load 2-3): 1.9-2.2x, ours 0.08 / 0.17 / 0.30 s and
+  3 / 5 / 9 MB peak at 2 / 4 / 8 cameras, where main before it gave 1.03-1.32x, 0.15 / 0.33 /
+  0.63 s and 9 / 23 / 44 MB in the same session (the dense Jacobian).
 - correct: the batch's peak memory is flat in the batch size (26 MB in one process, 67-68 MB with
   2 workers, one image each); each output is written atomically with an fsync (~25 of the ~85
   ms a file go to ``fsync`` and the rename, cProfile of ``correct_file``) and the disk
