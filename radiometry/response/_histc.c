@@ -80,6 +80,153 @@ done:
     return result;
 }
 
+/* Partner statistics of a pair of 8-bit frames without the joint table: for every counted pixel
+ * i and channel c, at level a = a[i, c], the count, the sum of b[i, c] and the sum of its square.
+ * The three are packed into one 64-bit word per (channel, level): the count in bits 0-13, the
+ * sum in bits 14-34, the sum of squares in bits 35-63, so one increment (a table entry of b)
+ * updates all three; the fields cannot overflow within a chunk of PACK_CHUNK pixels (at most
+ * 8192 x 255 < 2^21 and 8192 x 255^2 < 2^29), after which they are unpacked into int64 totals.
+ * Four tables, by pixel (i mod 4), so that a run of pixels at one level (a flat region) does
+ * not make each increment wait on the previous one; all of it (24 KB for RGB) stays in L1. */
+#define PACK_CHUNK 8192
+#define PACK_S1 14
+#define PACK_S2 35
+
+/* The chunk's tables (NTAB by pixel, C x 256 words each) into the int64 totals, then zeroed. */
+#define NTAB 4
+static void unpack(uint64_t *tab, Py_ssize_t C, int64_t *stats)
+{
+    const Py_ssize_t T = C * 256;
+    for (Py_ssize_t e = 0; e < T; e++) {
+        int64_t n = 0, s1 = 0, s2 = 0;
+        for (int q = 0; q < NTAB; q++) {
+            const uint64_t w = tab[q * T + e];
+            n += (int64_t)(w & 0x3FFFu);
+            s1 += (int64_t)((w >> PACK_S1) & 0x1FFFFFu);
+            s2 += (int64_t)(w >> PACK_S2);
+            tab[q * T + e] = 0;
+        }
+        stats[e] += n;
+        stats[T + e] += s1;
+        stats[2 * T + e] += s2;
+    }
+}
+
+static void partner_count(const uint8_t *a, const uint8_t *b, const uint8_t *m, Py_ssize_t n, Py_ssize_t C,
+                          int64_t *stats, int64_t *hb, uint64_t *tab)
+{
+    uint64_t inc[256];
+    for (int v = 0; v < 256; v++)
+        inc[v] = 1u | ((uint64_t)v << PACK_S1) | ((uint64_t)(v * v) << PACK_S2);
+    const Py_ssize_t T = C * 256;
+    for (Py_ssize_t e = 0; e < NTAB * T; e++)
+        tab[e] = 0;
+    /* pixel by pixel, every channel (each pixel's 2C bytes read once); NTAB tables by pixel
+     * (i mod NTAB): a run of one level does not chain the increments */
+    for (Py_ssize_t i0 = 0; i0 < n; i0 += PACK_CHUNK) {
+        const Py_ssize_t i1 = i0 + PACK_CHUNK < n ? i0 + PACK_CHUNK : n;
+        if (C == 3) {
+            for (Py_ssize_t i = i0; i < i1; i++) {
+                uint64_t *t = tab + (i & (NTAB - 1)) * 768;
+                const uint8_t *pa = a + 3 * i, *pb = b + 3 * i;
+                const uint64_t k = m ? 0 - (uint64_t)(m[i] != 0) : ~(uint64_t)0;
+                t[pa[0]] += inc[pb[0]] & k;
+                t[256 + pa[1]] += inc[pb[1]] & k;
+                t[512 + pa[2]] += inc[pb[2]] & k;
+            }
+        } else {
+            for (Py_ssize_t i = i0; i < i1; i++) {
+                uint64_t *t = tab + (i & (NTAB - 1)) * T;
+                const uint8_t *pa = a + C * i, *pb = b + C * i;
+                const uint64_t k = m ? 0 - (uint64_t)(m[i] != 0) : ~(uint64_t)0;
+                for (Py_ssize_t c = 0; c < C; c++)
+                    t[c * 256 + pa[c]] += inc[pb[c]] & k;
+            }
+        }
+        unpack(tab, C, stats);
+    }
+    if (hb) { /* the shorter frame's histogram: its counts in the same tables */
+        for (Py_ssize_t i0 = 0; i0 < n; i0 += PACK_CHUNK) {
+            const Py_ssize_t i1 = i0 + PACK_CHUNK < n ? i0 + PACK_CHUNK : n;
+            for (Py_ssize_t i = i0; i < i1; i++) {
+                uint64_t *t = tab + (i & (NTAB - 1)) * T;
+                const uint8_t *pb = b + C * i;
+                const uint64_t k = m ? (uint64_t)(m[i] != 0) : 1u;
+                for (Py_ssize_t c = 0; c < C; c++)
+                    t[c * 256 + pb[c]] += k;
+            }
+            for (Py_ssize_t e = 0; e < T; e++) {
+                int64_t h = 0;
+                for (int q = 0; q < NTAB; q++) {
+                    h += (int64_t)tab[q * T + e];
+                    tab[q * T + e] = 0;
+                }
+                hb[e] += h;
+            }
+        }
+    }
+}
+
+PyDoc_STRVAR(partner_hist_doc,
+             "partner_hist(a, b, mask, channels, stats, hist_b)\n\n"
+             "For interleaved uint8 frames a and b (n x channels bytes each) and every pixel i with\n"
+             "mask[i] != 0 (mask: n uint8 bytes, or None for every pixel), add to stats (writable int64,\n"
+             "3 x channels x 256) at [0, c, a[i, c]] 1, at [1, c, a[i, c]] b[i, c] and at [2, c, a[i, c]]\n"
+             "b[i, c]^2: the rows' count, sum and sum of squares of the joint histogram of a and b; and,\n"
+             "unless hist_b is None, 1 to hist_b (writable int64, channels x 256) at [c, b[i, c]].\n"
+             "Releases the GIL.");
+
+static PyObject *partner_hist(PyObject *self, PyObject *args)
+{
+    Py_buffer a, b, stats, m = {0}, hb = {0};
+    PyObject *m_obj = Py_None, *hb_obj = Py_None, *result = NULL;
+    Py_ssize_t C;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*Onw*O", &a, &b, &m_obj, &C, &stats, &hb_obj))
+        return NULL;
+    if (m_obj != Py_None && PyObject_GetBuffer(m_obj, &m, PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    if (hb_obj != Py_None && PyObject_GetBuffer(hb_obj, &hb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+        goto done;
+    {
+        const Py_ssize_t n = C > 0 ? a.len / C : 0;
+        if (C < 1 || a.len != b.len || a.len != n * C || (m.obj && m.len != n) ||
+            stats.len != 3 * C * 256 * (Py_ssize_t)sizeof(int64_t) ||
+            (hb.obj && hb.len != C * 256 * (Py_ssize_t)sizeof(int64_t))) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected two frames of n x %zd bytes, a mask of n bytes or None, a 3 x %zd x 256 "
+                         "int64 table and a %zd x 256 int64 table or None, got %zd and %zd bytes, a mask of "
+                         "%zd and tables of %zd and %zd bytes",
+                         C, C, C, a.len, b.len, m.obj ? m.len : (Py_ssize_t)-1, stats.len,
+                         hb.obj ? hb.len : (Py_ssize_t)-1);
+            goto done;
+        }
+        uint64_t *tab = (uint64_t *)PyMem_RawMalloc((size_t)(NTAB * C * 256) * sizeof(uint64_t));
+        if (!tab) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        const uint8_t *pa = (const uint8_t *)a.buf, *pb = (const uint8_t *)b.buf;
+        const uint8_t *pm = m.obj ? (const uint8_t *)m.buf : NULL;
+        int64_t *ps = (int64_t *)stats.buf, *ph = hb.obj ? (int64_t *)hb.buf : NULL;
+        Py_BEGIN_ALLOW_THREADS
+        partner_count(pa, pb, pm, n, C, ps, ph, tab);
+        Py_END_ALLOW_THREADS
+        PyMem_RawFree(tab);
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&a);
+    PyBuffer_Release(&b);
+    PyBuffer_Release(&stats);
+    if (m.obj)
+        PyBuffer_Release(&m);
+    if (hb.obj)
+        PyBuffer_Release(&hb);
+    return result;
+}
+
 /* p[k] = max over exposures j where candidate k is observed of 1 / max(1, count of observed
  * candidates of exposure j in k's value bin); bin_of[level] = level * n_bins / L, clamped to
  * the last bin (a level of L or more, which the caller never passes, cannot index past the
@@ -87,33 +234,43 @@ done:
 #define WEIGHTS(NAME, T)                                                                                       \
     static void NAME(const T *lev, const uint8_t *obs, const int64_t *cand, Py_ssize_t P, Py_ssize_t n,        \
                      Py_ssize_t C, Py_ssize_t c, Py_ssize_t m, Py_ssize_t n_bins,                             \
-                     int64_t *counts, double *p, int64_t *part, double *inv, const int32_t *bin_of)            \
+                     int64_t *counts, double *p, int64_t *part, double *inv, const int32_t *bin_of,           \
+                     int32_t *code)                                                                            \
     {                                                                                                          \
         for (Py_ssize_t k = 0; k < m; k++)                                                                     \
             p[k] = 0.0;                                                                                        \
         for (Py_ssize_t j = 0; j < P; j++) {                                                                   \
             const uint8_t *oj = obs + j * n;                                                                   \
             const T *lj = lev + j * n * C + c;                                                                 \
+            /* each candidate's bin in this exposure, bin n_bins for a non-observation (its count      \
+             * is not used, its weight is 0): found once, then read by both passes below */            \
+            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
+                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
+                code[k] = oj[i] ? bin_of[lj[i * C]] : (int32_t)n_bins;                                         \
+            }                                                                                                  \
             /* four partial counts, by candidate k mod 4: neighbours share a bin, and one counter      \
              * would make each increment wait for the previous one */                                          \
-            for (Py_ssize_t e = 0; e < 4 * n_bins; e++)                                                        \
+            for (Py_ssize_t e = 0; e < 4 * (n_bins + 1); e++)                                                  \
                 part[e] = 0;                                                                                   \
-            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
-                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
-                const Py_ssize_t b = bin_of[lj[i * C]];                                                        \
-                part[(k & 3) * n_bins + b] += oj[i] != 0;                                                      \
+            Py_ssize_t k = 0;                                                                                  \
+            for (; k + 3 < m; k += 4) {                                                                        \
+                part[code[k]]++;                                                                               \
+                part[(n_bins + 1) + code[k + 1]]++;                                                            \
+                part[2 * (n_bins + 1) + code[k + 2]]++;                                                        \
+                part[3 * (n_bins + 1) + code[k + 3]]++;                                                        \
             }                                                                                                  \
+            for (; k < m; k++)                                                                                 \
+                part[code[k]]++;                                                                               \
             int64_t *cj = counts + j * n_bins;                                                                 \
             for (Py_ssize_t b = 0; b < n_bins; b++) {                                                          \
-                cj[b] = part[b] + part[n_bins + b] + part[2 * n_bins + b] + part[3 * n_bins + b];              \
+                cj[b] = part[b] + part[(n_bins + 1) + b] + part[2 * (n_bins + 1) + b] +                        \
+                        part[3 * (n_bins + 1) + b];                                                            \
                 inv[b] = 1.0 / (double)(cj[b] > 1 ? cj[b] : 1);                                                \
             }                                                                                                  \
-            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
-                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
-                const Py_ssize_t b = bin_of[lj[i * C]];                                                        \
-                const double t = oj[i] ? inv[b] : 0.0;                                                         \
-                if (t > p[k])                                                                                  \
-                    p[k] = t;                                                                                  \
+            inv[n_bins] = 0.0;                                                                                 \
+            for (k = 0; k < m; k++) { /* no branch: the max of two doubles */                                  \
+                const double t = inv[code[k]];                                                                 \
+                p[k] = t > p[k] ? t : p[k];                                                                    \
             }                                                                                                  \
         }                                                                                                      \
     }
@@ -156,13 +313,15 @@ static PyObject *sampler_weights(PyObject *self, PyObject *args)
             goto done;
         }
         const Py_ssize_t n_codes = itemsize == 1 ? 256 : 65536;
-        int64_t *part = (int64_t *)PyMem_RawMalloc((size_t)(4 * n_bins) * sizeof(int64_t));
-        double *inv = (double *)PyMem_RawMalloc((size_t)n_bins * sizeof(double));
+        int64_t *part = (int64_t *)PyMem_RawMalloc((size_t)(4 * (n_bins + 1)) * sizeof(int64_t));
+        double *inv = (double *)PyMem_RawMalloc((size_t)(n_bins + 1) * sizeof(double));
         int32_t *bin_of = (int32_t *)PyMem_RawMalloc((size_t)n_codes * sizeof(int32_t));
-        if (!part || !inv || !bin_of) {
+        int32_t *code = (int32_t *)PyMem_RawMalloc((size_t)(m > 0 ? m : 1) * sizeof(int32_t));
+        if (!part || !inv || !bin_of || !code) {
             PyMem_RawFree(part);
             PyMem_RawFree(inv);
             PyMem_RawFree(bin_of);
+            PyMem_RawFree(code);
             PyErr_NoMemory();
             goto done;
         }
@@ -173,14 +332,15 @@ static PyObject *sampler_weights(PyObject *self, PyObject *args)
         Py_BEGIN_ALLOW_THREADS
         if (itemsize == 1)
             weights8((const uint8_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
-                     (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of);
+                     (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of, code);
         else
             weights16((const uint16_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
-                      (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of);
+                      (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of, code);
         Py_END_ALLOW_THREADS
         PyMem_RawFree(part);
         PyMem_RawFree(inv);
         PyMem_RawFree(bin_of);
+        PyMem_RawFree(code);
     }
     Py_INCREF(Py_None);
     result = Py_None;
@@ -254,6 +414,7 @@ done:
 static PyMethodDef methods[] = {
     {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
     {"joint_hist", joint_hist, METH_VARARGS, joint_hist_doc},
+    {"partner_hist", partner_hist, METH_VARARGS, partner_hist_doc},
     {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},
     {NULL, NULL, 0, NULL},
 };

@@ -579,10 +579,12 @@ def clip_histograms(
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
     also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
 
-    With ``partners`` (up to 256 levels), one joint histogram per pair of consecutive frames
-    and channel gives both (the compiled kernel ``_histc``, all channels of a pair in one
-    pass, or OpenCV's ``calcHist`` with the mask): its margins are the frames'
-    histograms, its rows the partner statistics; beyond 256 levels one histogram per frame and
+    With ``partners`` (up to 256 levels), each pair of consecutive frames gives both: the
+    compiled kernel ``_histc`` counts, per level of the longer frame, its pixels and the sum
+    and sum of squares of their levels in the shorter one (every channel of a pair in one
+    pass; the first frame's histogram with the first pair); without it, OpenCV's ``calcHist``
+    makes one joint histogram per pair and channel, whose margins are the frames' histograms
+    and whose rows are the partner statistics. Beyond 256 levels one histogram per frame and
     channel, and the partners where they are read (:func:`_top_partners`). The pixels are
     neither stacked nor copied.
     """
@@ -610,17 +612,23 @@ def clip_histograms(
     # frames' histograms, its rows the partner statistics (one pass over each pair)
     partner = np.empty((3, P - 1, C, L))
     kernel = response_kernel() if L == 256 and planes[0].dtype == np.uint8 else None
+    if kernel is not None:
+        # the rows' count, sum and sum of squares of each pair's joint histogram, counted
+        # directly (every channel in one pass, no 256 x 256 table): integers, so the same
+        # numbers as the joint histogram's margins and products with the levels
+        stats = np.zeros((P - 1, 3, C, L), np.int64)
+        h0 = np.zeros((C, L), np.int64)
+        for j in range(P - 1):
+            kernel.partner_hist(planes[j + 1], planes[j], m8, C, stats[j], h0 if j == 0 else None)
+        partner[...] = stats.transpose(1, 0, 2, 3)
+        hist[1:] = partner[0]
+        hist[0] = h0
+        return hist, partner
     for j in range(P - 1):
-        if kernel is not None:  # every channel of the pair in one pass
-            counts = np.zeros((C, L, L), np.int32)
-            kernel.joint_hist(planes[j + 1], planes[j], m8, C, counts)
         for c in range(C):
-            if kernel is not None:
-                J = counts[c].astype(np.float64)
-            else:
-                J = cv2.calcHist(
-                    [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
-                ).astype(np.float64)
+            J = cv2.calcHist(
+                [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
+            ).astype(np.float64)
             rows = J.sum(axis=1)
             partner[0, j, c] = rows
             partner[1, j, c] = J @ v
@@ -1034,9 +1042,14 @@ def _inclusion_weights(
 def sample_matrix(
     stack: Stack, channel: int, idx: NDArray[np.intp]
 ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
-    """Levels of the sampled pixels, shape (N, P), and their observation mask (N, P)."""
-    z = np.ascontiguousarray(stack.levels_idx[:, idx, channel].T).astype(np.intp)
-    obs = observation_mask(z, stack.clip.black[channel], stack.clip.saturation[channel], axis=1)
+    """Levels of the sampled pixels, shape (N, P), and their observation mask (N, P).
+
+    The mask is the population's (:func:`channel_observations`) at the sampled pixels: the
+    test is pixel by pixel, so it is the same as testing the sample's levels again.
+    """
+    lev, obs_all = channel_observations(stack, channel)
+    z = np.ascontiguousarray(lev[:, idx].T).astype(np.intp)
+    obs = np.ascontiguousarray(obs_all[:, idx].T)
     return z, obs
 
 

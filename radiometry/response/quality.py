@@ -83,28 +83,29 @@ def estimate_noise_codes(
     scale = 2**stack.bit_depth // stack.levels
     lo = (stack.clip.black[channel] + 1) * scale
     hi = stack.clip.saturation[channel] * scale
-    v1, v2 = [], []
     offs = np.arange(-2, 4)
     # flat offsets of the 6x6 neighbourhoods into each image's buffer, found once for all frames
     nch = 1 if stack.images[0].ndim == 2 else stack.images[0].shape[2]
     flat = ((r[:, None, None] + offs[None, :, None]) * W + (col[:, None, None] + offs[None, None, :]))
     flat = flat * nch + (0 if nch == 1 else channel)
     m3 = _M.ravel().astype(np.float32)
+    # the observations' 6x6 neighbourhoods only, frame after frame, then every step once on all
+    raws = []
     for j, im in enumerate(stack.images):
-        # the 6x6 neighbourhood: M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
         buf = im.reshape(-1) if im.flags.c_contiguous else np.ascontiguousarray(im).reshape(-1)
-        raw = np.take(buf, flat[obs[sel, j]])  # the observations' neighbourhoods only
-        flat36 = raw.reshape(-1, 36)
-        ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
-        # float32 is exact here: integer codes, sums of at most 16 of them times 4
-        patch = raw[ok].astype(np.float32)
-        c3 = patch[:, 1:4, 1:4].reshape(-1, 9)
-        v1.append(np.abs(c3 @ m3))
-        rows = patch[:, 0::2, :] + patch[:, 1::2, :]
-        blocks = (rows[:, :, 0::2] + rows[:, :, 1::2]) * np.float32(0.25)
-        v2.append(np.abs(blocks.reshape(-1, 9) @ m3))
-    a1 = np.concatenate(v1).astype(np.float64)
-    a2 = np.concatenate(v2).astype(np.float64)
+        raws.append(np.take(buf, flat[obs[sel, j]]))
+    raw = np.concatenate(raws)
+    # M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
+    flat36 = raw.reshape(-1, 36)
+    ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
+    # float32 is exact here: integer codes, sums of at most 16 of them times 4 (so the order
+    # of the sums does not matter)
+    patch = raw[ok].astype(np.float32)
+    c3 = patch[:, 1:4, 1:4].reshape(-1, 9)
+    rows = patch[:, 0::2, :] + patch[:, 1::2, :]
+    blocks = (rows[:, :, 0::2] + rows[:, :, 1::2]) * np.float32(0.25)
+    a1 = np.abs(c3 @ m3).astype(np.float64)
+    a2 = np.abs(blocks.reshape(-1, 9) @ m3).astype(np.float64)
     if a1.size < 20:
         return float("nan")
     # white noise: the 2x2 means have half its sigma; noise correlated over a few pixels
