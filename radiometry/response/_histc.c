@@ -93,7 +93,9 @@ done:
 #define PACK_S2 35
 
 /* The chunk's tables (NTAB by pixel, C x 256 words each) into the int64 totals, then zeroed. */
+#ifndef NTAB
 #define NTAB 4
+#endif
 static void unpack(uint64_t *tab, Py_ssize_t C, int64_t *stats)
 {
     const Py_ssize_t T = C * 256;
@@ -246,7 +248,8 @@ done:
              * is not used, its weight is 0): found once, then read by both passes below */            \
             for (Py_ssize_t k = 0; k < m; k++) {                                                               \
                 const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
-                code[k] = oj[i] ? bin_of[lj[i * C]] : (int32_t)n_bins;                                         \
+                const int32_t bk = bin_of[lj[i * C]], keep = -(int32_t)(oj[i] != 0); /* no branch */            \
+                code[k] = (bk & keep) | ((int32_t)n_bins & ~keep);                                             \
             }                                                                                                  \
             /* four partial counts, by candidate k mod 4: neighbours share a bin, and one counter      \
              * would make each increment wait for the previous one */                                          \

@@ -826,13 +826,20 @@ def prepare_stack(
     s = 1 if population is None else max(1, int(np.sqrt(H * W / float(population))))
     rng = np.random.default_rng(0) if rng is None else rng
     oy, ox = (int(v) for v in rng.integers(0, s, size=2)) if s > 1 else (0, 0)
-    sub = [imgs[k][oy::s, ox::s] for k in order]
-    stack = np.stack(sub)
-    if stack.ndim == 3:
-        stack = stack[..., None]
-    if stack.shape[3] == 4:
-        stack = stack[..., :3]  # drop alpha
-    P, h, w_, C = stack.shape
+    first = imgs[order[0]][oy::s, ox::s]
+    h, w_ = first.shape[:2]
+    n_ch = 1 if first.ndim == 2 else first.shape[2]
+    C = 3 if n_ch == 4 else n_ch  # drop alpha
+    P = len(imgs)
+    # channel by channel: numpy copies a strided plane several times faster than strided pixels
+    stack = np.empty((P, h, w_, C), dtype=first.dtype)
+    for j, k in enumerate(order):
+        sub = imgs[k][oy::s, ox::s]
+        if sub.ndim == 2:
+            stack[j, :, :, 0] = sub
+        else:
+            for c in range(C):
+                stack[j, :, :, c] = sub[:, :, c]
     stack = stack.reshape(P, h * w_, C)
     if L != 2**bits:
         stack = ((stack.astype(np.int64) * L) >> bits).astype(np.uint16)

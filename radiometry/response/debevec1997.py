@@ -111,9 +111,10 @@ def reduced_normal_equations(
     if not keep.all():
         z, a, s = z[keep], a[keep], s[keep]
     nz = a > 0
-    rows, cols_j = np.nonzero(nz)  # observations, pixel by pixel
-    cols = z[rows, cols_j]
-    vals = a[rows, cols_j]
+    # observations, pixel by pixel (a boolean mask reads them in the order of np.nonzero)
+    rows = np.nonzero(nz)[0]
+    cols = z[nz]
+    vals = a[nz]
     inv_s = 1.0 / s[rows]
     M = _pair_matrix(rows, cols, vals, inv_s, z.shape[1], L)
     # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)

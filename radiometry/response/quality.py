@@ -149,7 +149,8 @@ def reprojection_residuals(
     lnE = (ww * (lg[zz] - lt)).sum(axis=1) / s
     pred = np.interp((lnE[:, None] + lt)[oo], lg, np.arange(g.size, dtype=np.float64))
     nn = np.broadcast_to(n[:, None], zz.shape)[oo]
-    return zz[oo] - pred, nn, zz[oo]
+    zo = zz[oo]
+    return zo - pred, nn, zo
 
 
 def errors_in_variables_correction(
