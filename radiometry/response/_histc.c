@@ -414,8 +414,53 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(reduce_pairs_doc,
+             "reduce_pairs(M, diag, L)\n\n"
+             "In place on M (writable float64 L x L): M <- -(M + M^T) + diag(diag) (diag: L float64), the\n"
+             "same operations as numpy's H = M + M.T; negative(H); H[i, i] += diag[i], in 64 x 64 blocks\n"
+             "(numpy's transposed read of a 512 KB table misses the cache).");
+
+static PyObject *reduce_pairs(PyObject *self, PyObject *args)
+{
+    Py_buffer mb, db;
+    Py_ssize_t L;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "w*y*n", &mb, &db, &L))
+        return NULL;
+    if (L < 1 || mb.len != L * L * (Py_ssize_t)sizeof(double) || db.len != L * (Py_ssize_t)sizeof(double)) {
+        PyErr_Format(PyExc_ValueError, "expected a %zd x %zd float64 table and %zd float64 diagonal, got %zd and %zd bytes",
+                     L, L, L, mb.len, db.len);
+        goto done;
+    }
+    {
+        double *M = (double *)mb.buf;
+        const double *d = (const double *)db.buf;
+        const Py_ssize_t B = 64;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i0 = 0; i0 < L; i0 += B)
+            for (Py_ssize_t j0 = i0; j0 < L; j0 += B)
+                for (Py_ssize_t i = i0; i < i0 + B && i < L; i++)
+                    for (Py_ssize_t j = (j0 > i + 1 ? j0 : i + 1); j < j0 + B && j < L; j++) {
+                        const double h = -(M[i * L + j] + M[j * L + i]);
+                        M[i * L + j] = h;
+                        M[j * L + i] = h;
+                    }
+        for (Py_ssize_t i = 0; i < L; i++)
+            M[i * L + i] = -(M[i * L + i] + M[i * L + i]) + d[i];
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&mb);
+    PyBuffer_Release(&db);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
+    {"reduce_pairs", reduce_pairs, METH_VARARGS, reduce_pairs_doc},
     {"joint_hist", joint_hist, METH_VARARGS, joint_hist_doc},
     {"partner_hist", partner_hist, METH_VARARGS, partner_hist_doc},
     {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},

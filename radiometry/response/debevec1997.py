@@ -112,16 +112,22 @@ def reduced_normal_equations(
         z, a, s = z[keep], a[keep], s[keep]
     nz = a > 0
     # observations, pixel by pixel (a boolean mask reads them in the order of np.nonzero)
-    rows = np.nonzero(nz)[0]
+    per_pixel = np.count_nonzero(nz, axis=1)
+    rows = np.repeat(np.arange(z.shape[0]), per_pixel)
     cols = z[nz]
     vals = a[nz]
-    inv_s = 1.0 / s[rows]
+    inv_s = np.repeat(1.0 / s, per_pixel)
     M = _pair_matrix(rows, cols, vals, inv_s, z.shape[1], L)
     # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
     diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
-    H = M + M.T
-    np.negative(H, out=H)
-    H[np.diag_indices(L)] += diag
+    kernel = response_kernel()
+    if kernel is not None:  # the same operations, blocked (the transposed read misses the cache)
+        H = M
+        kernel.reduce_pairs(H, np.ascontiguousarray(diag, np.float64), L)
+    else:
+        H = M + M.T
+        np.negative(H, out=H)
+        H[np.diag_indices(L)] += diag
     ab = a * log_t[None, :]
     abs_ = ab.sum(axis=1)
     # c = sum_ij a_ij ln t_j e_z - sum_i (sum_j a_ij ln t_j) a_i / s_i
@@ -146,7 +152,8 @@ def _pair_matrix(
     if kernel is not None:
         M = np.zeros((L, L))
         kernel.pair_products(
-            rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals, np.float64),
+            np.ascontiguousarray(rows, np.int64), np.ascontiguousarray(cols, np.int64),
+            np.ascontiguousarray(vals, np.float64),
             np.ascontiguousarray(inv_s, np.float64), P, L, M,
         )
         return M

@@ -148,7 +148,7 @@ def reprojection_residuals(
     lt = np.log(times_s)[None, :]
     lnE = (ww * (lg[zz] - lt)).sum(axis=1) / s
     pred = np.interp((lnE[:, None] + lt)[oo], lg, np.arange(g.size, dtype=np.float64))
-    nn = np.broadcast_to(n[:, None], zz.shape)[oo]
+    nn = np.repeat(n, n)  # each observation carries its pixel's count (rows in order)
     zo = zz[oo]
     return zo - pred, nn, zo
 
