@@ -1000,14 +1000,14 @@ def sample_pixels(
     if n_target < cand.size:
         pick = np.argpartition(key, n_target)[: n_target + 1]
         k = key[pick].max()  # threshold: pixel i is taken iff u_i < k p_i
-        pick = pick[key[pick] < k]
+        # sorted positions in the sorted candidates: the pixels in index order
+        pick = np.sort(pick[key[pick] < k])
         incl = np.minimum(1.0, k * p[pick])
     else:
         pick = np.arange(cand.size)
         incl = np.ones(cand.size)
-    srt = np.argsort(cand[pick])
-    dw = 1.0 / incl[srt]
-    return cand[pick][srt], dw / dw.mean()
+    dw = 1.0 / incl
+    return cand[pick], dw / dw.mean()
 
 
 def _inclusion_weights(

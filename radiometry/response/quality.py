@@ -89,12 +89,13 @@ def estimate_noise_codes(
     flat = ((r[:, None, None] + offs[None, :, None]) * W + (col[:, None, None] + offs[None, None, :]))
     flat = flat * nch + (0 if nch == 1 else channel)
     m3 = _M.ravel().astype(np.float32)
-    # the observations' 6x6 neighbourhoods only, frame after frame, then every step once on all
-    raws = []
+    # every frame's 6x6 neighbourhoods of the pixels (one index array for all frames), then the
+    # observations' only, frame after frame, and every step below once on all of them
+    nbhd = np.empty((len(stack.images), *flat.shape), dtype=stack.images[0].dtype)
     for j, im in enumerate(stack.images):
         buf = im.reshape(-1) if im.flags.c_contiguous else np.ascontiguousarray(im).reshape(-1)
-        raws.append(np.take(buf, flat[obs[sel, j]]))
-    raw = np.concatenate(raws)
+        np.take(buf, flat, out=nbhd[j])
+    raw = nbhd[obs[sel].T]
     # M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
     flat36 = raw.reshape(-1, 36)
     ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
