@@ -1,84 +1,15 @@
-/* Histograms for the response calibration (see _stack.py): the joint histograms of two 8-bit
- * frames, every channel in one pass (clip_histograms), the value-stratified sampler's
- * inclusion weights (sample_pixels), and the pair products of Debevec's reduced normal
- * equations (debevec1997.reduced_normal_equations: a weighted 2-D histogram of level pairs).
- *
- * For interleaved 8-bit frames a and b of n pixels and C channels, and an optional 8-bit mask of
- * n pixels (0: the pixel does not count), adds 1 to out[c][a[i, c]][b[i, c]] for every counted
- * pixel i and channel c: out is a C x 256 x 256 int32 table. Its margins are both frames'
- * histograms and its rows the partner statistics of the clip-level detection.
- *
- * Why a kernel: OpenCV's calcHist makes one pass per channel (three over an RGB pair), and its
- * mask test costs a third more; here each pixel's 2C bytes are read once. The sampler's weights
- * are two passes over the candidates' levels instead of numpy's six over int64 copies. The GIL
- * is released.
+/* Kernels of the response calibration (see _stack.py and debevec1997.py): the partner statistics
+ * of two 8-bit frames, every channel in one pass (clip_histograms); the observation masks, counts
+ * and value bins of a population, and the value-stratified sampler's inclusion weights
+ * (sample_pixels); the pair products of Debevec's reduced normal equations and their
+ * symmetrisation (reduced_normal_equations). Each computes exactly what the numpy/OpenCV
+ * fallback computes (integer counts and sums, maxima, or sums in the same order); the GIL is
+ * released.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stddef.h>
 #include <stdint.h>
-
-static void count(const uint8_t *a, const uint8_t *b, const uint8_t *m, Py_ssize_t n, Py_ssize_t C, int32_t *out)
-{
-    const Py_ssize_t plane = 256 * 256;
-    /* one channel at a time: its 256 KB table stays in L2 (all three at once spill to L3, and
-     * the increments then wait on it); the frames are read sequentially, C bytes apart */
-    for (Py_ssize_t c = 0; c < C; c++) {
-        int32_t *oc = out + c * plane;
-        const uint8_t *pa = a + c, *pb = b + c;
-        if (!m) {
-            for (Py_ssize_t i = 0; i < n; i++)
-                oc[(pa[C * i] << 8) | pb[C * i]]++;
-        } else {
-            for (Py_ssize_t i = 0; i < n; i++)
-                oc[(pa[C * i] << 8) | pb[C * i]] += m[i] != 0; /* no branch at the mask's edges */
-        }
-    }
-}
-
-PyDoc_STRVAR(joint_hist_doc,
-             "joint_hist(a, b, mask, channels, out)\n\n"
-             "Add the joint histogram of interleaved uint8 frames a and b (n x channels bytes each)\n"
-             "to out (writable int32, channels x 256 x 256): out[c, a[i, c], b[i, c]] += 1 for every\n"
-             "pixel i with mask[i] != 0 (mask: n uint8 bytes, or None for every pixel). Releases the GIL.");
-
-static PyObject *joint_hist(PyObject *self, PyObject *args)
-{
-    Py_buffer a, b, out, m = {0};
-    PyObject *m_obj = Py_None, *result = NULL;
-    Py_ssize_t C;
-    (void)self;
-    if (!PyArg_ParseTuple(args, "y*y*Onw*", &a, &b, &m_obj, &C, &out))
-        return NULL;
-    if (m_obj != Py_None && PyObject_GetBuffer(m_obj, &m, PyBUF_C_CONTIGUOUS) < 0)
-        goto done;
-    {
-        const Py_ssize_t n = C > 0 ? a.len / C : 0;
-        if (C < 1 || a.len != b.len || a.len != n * C || (m.obj && m.len != n) ||
-            out.len != C * 256 * 256 * (Py_ssize_t)sizeof(int32_t)) {
-            PyErr_Format(PyExc_ValueError,
-                         "expected two frames of n x %zd bytes, a mask of n bytes or None and a %zd x 256 x 256 "
-                         "int32 table, got %zd and %zd bytes, a mask of %zd and a table of %zd bytes",
-                         C, C, a.len, b.len, m.obj ? m.len : (Py_ssize_t)-1, out.len);
-            goto done;
-        }
-        const uint8_t *pa = (const uint8_t *)a.buf, *pb = (const uint8_t *)b.buf;
-        const uint8_t *pm = m.obj ? (const uint8_t *)m.buf : NULL;
-        int32_t *po = (int32_t *)out.buf;
-        Py_BEGIN_ALLOW_THREADS
-        count(pa, pb, pm, n, C, po);
-        Py_END_ALLOW_THREADS
-    }
-    Py_INCREF(Py_None);
-    result = Py_None;
-done:
-    PyBuffer_Release(&a);
-    PyBuffer_Release(&b);
-    PyBuffer_Release(&out);
-    if (m.obj)
-        PyBuffer_Release(&m);
-    return result;
-}
 
 /* Partner statistics of a pair of 8-bit frames without the joint table: for every counted pixel
  * i and channel c, at level a = a[i, c], the count, the sum of b[i, c] and the sum of its square.
@@ -229,127 +160,226 @@ done:
     return result;
 }
 
-/* p[k] = max over exposures j where candidate k is observed of 1 / max(1, count of observed
- * candidates of exposure j in k's value bin); bin_of[level] = level * n_bins / L, clamped to
- * the last bin (a level of L or more, which the caller never passes, cannot index past the
- * counts), looked up rather than divided (a 64-bit division per sample cost more than the rest). */
-#define WEIGHTS(NAME, T)                                                                                       \
-    static void NAME(const T *lev, const uint8_t *obs, const int64_t *cand, Py_ssize_t P, Py_ssize_t n,        \
-                     Py_ssize_t C, Py_ssize_t c, Py_ssize_t m, Py_ssize_t n_bins,                             \
-                     int64_t *counts, double *p, int64_t *part, double *inv, const int32_t *bin_of,           \
-                     int32_t *code)                                                                            \
+/* Observation masks of one channel of a population (P, n, C) of levels (uint8 or uint16), pixel by
+ * pixel: a level is an observation when it is strictly between black and sat and the pixel was
+ * not at or above sat at any shorter exposure nor at or below black at any longer one (the two
+ * running ORs of _stack.observation_mask). Also each pixel's number of observations and, for the
+ * sampler, its value bin per exposure (pixel-major, n x P bytes), bin n_bins where it is not
+ * observed. */
+#define OBS_BLOCK 1024
+#define OBSERVATIONS(NAME, T)                                                                                  \
+    static void NAME(const T *restrict lev, Py_ssize_t P, Py_ssize_t n, Py_ssize_t C, Py_ssize_t c,           \
+                     Py_ssize_t black, Py_ssize_t sat, Py_ssize_t n_bins, const uint8_t *restrict bin_of,     \
+                     uint8_t *restrict obs, int64_t *restrict n_obs, uint8_t *restrict code,                  \
+                     uint8_t *restrict o, T *restrict v)                                                      \
     {                                                                                                          \
-        for (Py_ssize_t k = 0; k < m; k++)                                                                     \
-            p[k] = 0.0;                                                                                        \
-        for (Py_ssize_t j = 0; j < P; j++) {                                                                   \
-            const uint8_t *oj = obs + j * n;                                                                   \
-            const T *lj = lev + j * n * C + c;                                                                 \
-            /* each candidate's bin in this exposure, bin n_bins for a non-observation (its count      \
-             * is not used, its weight is 0): found once, then read by both passes below */            \
-            for (Py_ssize_t k = 0; k < m; k++) {                                                               \
-                const Py_ssize_t i = (Py_ssize_t)cand[k];                                                      \
-                const int32_t bk = bin_of[lj[i * C]], keep = -(int32_t)(oj[i] != 0); /* no branch */            \
-                code[k] = (bk & keep) | ((int32_t)n_bins & ~keep);                                             \
+        /* a block of pixels at a time: its levels gathered exposure by exposure (P x OBS_BLOCK,       \
+         * contiguous), then the running ORs on contiguous rows (vectorised), all of it in L1 */       \
+        uint8_t run[OBS_BLOCK];                                                                                \
+        uint16_t cnt[OBS_BLOCK];                                                                               \
+        const T lo = (T)(black < 0 ? 0 : black), hi = (T)sat;                                                  \
+        const int no_black = black < 0;                                                                        \
+        for (Py_ssize_t i0 = 0; i0 < n; i0 += OBS_BLOCK) {                                                     \
+            const Py_ssize_t nb = n - i0 < OBS_BLOCK ? n - i0 : OBS_BLOCK;                                     \
+            for (Py_ssize_t j = 0; j < P; j++) {                                                               \
+                const T *lj = lev + (j * n + i0) * C + c;                                                      \
+                T *vj = v + j * OBS_BLOCK;                                                                     \
+                for (Py_ssize_t i = 0; i < nb; i++)                                                            \
+                    vj[i] = lj[i * C];                                                                         \
             }                                                                                                  \
-            /* four partial counts, by candidate k mod 4: neighbours share a bin, and one counter      \
-             * would make each increment wait for the previous one */                                          \
-            for (Py_ssize_t e = 0; e < 4 * (n_bins + 1); e++)                                                  \
-                part[e] = 0;                                                                                   \
-            Py_ssize_t k = 0;                                                                                  \
-            for (; k + 3 < m; k += 4) {                                                                        \
-                part[code[k]]++;                                                                               \
-                part[(n_bins + 1) + code[k + 1]]++;                                                            \
-                part[2 * (n_bins + 1) + code[k + 2]]++;                                                        \
-                part[3 * (n_bins + 1) + code[k + 3]]++;                                                        \
+            for (Py_ssize_t i = 0; i < nb; i++)                                                                \
+                run[i] = 0;                                                                                    \
+            for (Py_ssize_t j = 0; j < P; j++) {                                                               \
+                const T *vj = v + j * OBS_BLOCK;                                                               \
+                uint8_t *oj = o + j * OBS_BLOCK;                                                               \
+                for (Py_ssize_t i = 0; i < nb; i++) {                                                          \
+                    run[i] |= (uint8_t)(vj[i] >= hi);                                                          \
+                    oj[i] = (uint8_t)(run[i] ^ 1u);                                                            \
+                }                                                                                              \
             }                                                                                                  \
-            for (; k < m; k++)                                                                                 \
-                part[code[k]]++;                                                                               \
-            int64_t *cj = counts + j * n_bins;                                                                 \
-            for (Py_ssize_t b = 0; b < n_bins; b++) {                                                          \
-                cj[b] = part[b] + part[(n_bins + 1) + b] + part[2 * (n_bins + 1) + b] +                        \
-                        part[3 * (n_bins + 1) + b];                                                            \
-                inv[b] = 1.0 / (double)(cj[b] > 1 ? cj[b] : 1);                                                \
+            for (Py_ssize_t i = 0; i < nb; i++) {                                                              \
+                run[i] = 0;                                                                                    \
+                cnt[i] = 0;                                                                                    \
             }                                                                                                  \
-            inv[n_bins] = 0.0;                                                                                 \
-            for (k = 0; k < m; k++) { /* no branch: the max of two doubles */                                  \
-                const double t = inv[code[k]];                                                                 \
-                p[k] = t > p[k] ? t : p[k];                                                                    \
+            for (Py_ssize_t j = P - 1; j >= 0; j--) {                                                          \
+                const T *vj = v + j * OBS_BLOCK;                                                               \
+                uint8_t *oj = o + j * OBS_BLOCK, *obj = obs + j * n + i0;                                      \
+                for (Py_ssize_t i = 0; i < nb; i++) {                                                          \
+                    run[i] |= (uint8_t)(!no_black & (vj[i] <= lo));                                            \
+                    const uint8_t ok = oj[i] & (uint8_t)(run[i] ^ 1u);                                         \
+                    oj[i] = ok;                                                                                \
+                    obj[i] = ok;                                                                               \
+                    cnt[i] += ok;                                                                              \
+                }                                                                                              \
+            }                                                                                                  \
+            for (Py_ssize_t i = 0; i < nb; i++)                                                                \
+                n_obs[i0 + i] = cnt[i];                                                                        \
+            for (Py_ssize_t i = 0; i < nb; i++) {                                                              \
+                uint8_t *ci = code + (i0 + i) * P;                                                             \
+                for (Py_ssize_t j = 0; j < P; j++)                                                             \
+                    ci[j] = o[j * OBS_BLOCK + i] ? bin_of[v[j * OBS_BLOCK + i]] : (uint8_t)n_bins;             \
             }                                                                                                  \
         }                                                                                                      \
     }
-WEIGHTS(weights8, uint8_t)
-WEIGHTS(weights16, uint16_t)
-#undef WEIGHTS
+OBSERVATIONS(observations8, uint8_t)
+OBSERVATIONS(observations16, uint16_t)
+#undef OBSERVATIONS
 
-PyDoc_STRVAR(sampler_weights_doc,
-             "sampler_weights(levels, itemsize, obs, cand, P, n, C, c, n_bins, L, counts, p)\n\n"
-             "levels: a (P, n, C) C-contiguous uint8 (itemsize 1) or uint16 (2) buffer; obs: (P, n) bool;\n"
-             "cand: m int64 pixel indices in [0, n); counts: writable zeroed int64 (P x n_bins); p: writable\n"
-             "float64 (m). Fills counts with the observed candidates per exposure and value bin\n"
-             "(level * n_bins // L) of channel c, and p[k] with the largest 1 / max(1, count) over the\n"
-             "exposures where candidate k is observed (0 where none). Releases the GIL.");
+PyDoc_STRVAR(observations_doc,
+             "observations(levels, itemsize, P, n, C, c, black, sat, n_bins, L, obs, n_obs, code)\n\n"
+             "levels: a (P, n, C) C-contiguous uint8 (itemsize 1) or uint16 (2) buffer, exposures by\n"
+             "increasing time. Fills obs (writable (P, n) bytes) with the observation mask of channel c\n"
+             "(black < level < sat, and neither saturated at a shorter exposure nor black at a longer\n"
+             "one), n_obs (writable n int64) with each pixel's observations and code (writable (n, P)\n"
+             "bytes) with the value bin level * n_bins // L of each observation, n_bins (< 255) where\n"
+             "there is none. Releases the GIL.");
 
-static PyObject *sampler_weights(PyObject *self, PyObject *args)
+static PyObject *observations(PyObject *self, PyObject *args)
 {
-    Py_buffer lev, obs, cand, counts, p;
-    Py_ssize_t itemsize, P, n, C, c, n_bins, L;
+    Py_buffer lev, obs, n_obs, code;
+    Py_ssize_t itemsize, P, n, C, c, black, sat, n_bins, L;
     PyObject *result = NULL;
     (void)self;
-    if (!PyArg_ParseTuple(args, "y*ny*y*nnnnnnw*w*", &lev, &itemsize, &obs, &cand, &P, &n, &C, &c, &n_bins, &L,
-                          &counts, &p))
+    if (!PyArg_ParseTuple(args, "y*nnnnnnnnnw*w*w*", &lev, &itemsize, &P, &n, &C, &c, &black, &sat, &n_bins, &L,
+                          &obs, &n_obs, &code))
         return NULL;
     {
-        const Py_ssize_t m = cand.len / (Py_ssize_t)sizeof(int64_t);
-        int bad = (itemsize != 1 && itemsize != 2) || P < 1 || n < 0 || C < 1 || c < 0 || c >= C || n_bins < 1 ||
-                  L < 1 || lev.len != P * n * C * itemsize || obs.len != P * n ||
-                  cand.len != m * (Py_ssize_t)sizeof(int64_t) ||
-                  counts.len != P * n_bins * (Py_ssize_t)sizeof(int64_t) || p.len != m * (Py_ssize_t)sizeof(double);
-        const int64_t *ck = (const int64_t *)cand.buf;
-        for (Py_ssize_t k = 0; k < m && !bad; k++)
-            bad = ck[k] < 0 || ck[k] >= n;
+        const int bad = (itemsize != 1 && itemsize != 2) || P < 1 || n < 0 || C < 1 || c < 0 || c >= C ||
+                        P > 65535 || n_bins < 1 || n_bins > 254 || L < 1 || sat < 0 || black >= sat ||
+                        sat > (itemsize == 1 ? 255 : 65535) ||
+                        lev.len != P * n * C * itemsize ||
+                        obs.len != P * n || n_obs.len != n * (Py_ssize_t)sizeof(int64_t) || code.len != n * P;
         if (bad) {
             PyErr_Format(PyExc_ValueError,
-                         "expected (P, n, C) levels of itemsize 1 or 2, a (P, n) mask, candidate indices "
-                         "in [0, n), P x n_bins int64 counts and one float64 per candidate, got P %zd, n %zd, "
-                         "C %zd, c %zd, itemsize %zd, n_bins %zd, L %zd and %zd, %zd, %zd, %zd, %zd bytes",
-                         P, n, C, c, itemsize, n_bins, L, lev.len, obs.len, cand.len, counts.len, p.len);
+                         "expected (P, n, C) levels of itemsize 1 or 2, a (P, n) mask, n int64 counts and (n, P) "
+                         "codes, 1 <= n_bins <= 254, got P %zd, n %zd, C %zd, c %zd, itemsize %zd, n_bins %zd and "
+                         "%zd, %zd, %zd, %zd bytes",
+                         P, n, C, c, itemsize, n_bins, lev.len, obs.len, n_obs.len, code.len);
             goto done;
         }
         const Py_ssize_t n_codes = itemsize == 1 ? 256 : 65536;
-        int64_t *part = (int64_t *)PyMem_RawMalloc((size_t)(4 * (n_bins + 1)) * sizeof(int64_t));
-        double *inv = (double *)PyMem_RawMalloc((size_t)(n_bins + 1) * sizeof(double));
-        int32_t *bin_of = (int32_t *)PyMem_RawMalloc((size_t)n_codes * sizeof(int32_t));
-        int32_t *code = (int32_t *)PyMem_RawMalloc((size_t)(m > 0 ? m : 1) * sizeof(int32_t));
-        if (!part || !inv || !bin_of || !code) {
-            PyMem_RawFree(part);
-            PyMem_RawFree(inv);
+        uint8_t *bin_of = (uint8_t *)PyMem_RawMalloc((size_t)n_codes);
+        uint8_t *o = (uint8_t *)PyMem_RawMalloc((size_t)(P * OBS_BLOCK));
+        void *v = PyMem_RawMalloc((size_t)(P * OBS_BLOCK * itemsize));
+        if (!bin_of || !o || !v) {
             PyMem_RawFree(bin_of);
-            PyMem_RawFree(code);
+            PyMem_RawFree(o);
+            PyMem_RawFree(v);
             PyErr_NoMemory();
             goto done;
         }
-        for (Py_ssize_t v = 0; v < n_codes; v++) {
-            const Py_ssize_t b = v * n_bins / L;
-            bin_of[v] = (int32_t)(b < n_bins ? b : n_bins - 1);
+        for (Py_ssize_t q = 0; q < n_codes; q++) {
+            const Py_ssize_t b = q * n_bins / L;
+            bin_of[q] = (uint8_t)(b < n_bins ? b : n_bins - 1);
         }
         Py_BEGIN_ALLOW_THREADS
         if (itemsize == 1)
-            weights8((const uint8_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
-                     (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of, code);
+            observations8((const uint8_t *)lev.buf, P, n, C, c, black, sat, n_bins, bin_of, (uint8_t *)obs.buf,
+                          (int64_t *)n_obs.buf, (uint8_t *)code.buf, o, (uint8_t *)v);
         else
-            weights16((const uint16_t *)lev.buf, (const uint8_t *)obs.buf, ck, P, n, C, c, m, n_bins,
-                      (int64_t *)counts.buf, (double *)p.buf, part, inv, bin_of, code);
+            observations16((const uint16_t *)lev.buf, P, n, C, c, black, sat, n_bins, bin_of, (uint8_t *)obs.buf,
+                           (int64_t *)n_obs.buf, (uint8_t *)code.buf, o, (uint16_t *)v);
         Py_END_ALLOW_THREADS
-        PyMem_RawFree(part);
-        PyMem_RawFree(inv);
         PyMem_RawFree(bin_of);
-        PyMem_RawFree(code);
+        PyMem_RawFree(o);
+        PyMem_RawFree(v);
     }
     Py_INCREF(Py_None);
     result = Py_None;
 done:
     PyBuffer_Release(&lev);
     PyBuffer_Release(&obs);
+    PyBuffer_Release(&n_obs);
+    PyBuffer_Release(&code);
+    return result;
+}
+
+/* p[k] = max over exposures j where candidate k is observed of 1 / max(1, count of observed
+ * candidates of exposure j in k's value bin), from the codes of observations() (bin n_bins: not
+ * observed, weight 0): one pass counting, one taking the maximum, each reading a candidate's P
+ * codes in a row. Two partial counts by candidate parity: neighbours share a bin. */
+static void code_weights(const uint8_t *code, const int64_t *cand, Py_ssize_t P, Py_ssize_t m, Py_ssize_t n_bins,
+                         int64_t *counts, double *p, int64_t *part, double *inv)
+{
+    const Py_ssize_t B = n_bins + 1, T = P * B;
+    for (Py_ssize_t e = 0; e < 2 * T; e++)
+        part[e] = 0;
+    for (Py_ssize_t k = 0; k < m; k++) {
+        const uint8_t *row = code + cand[k] * P;
+        int64_t *pk = part + (k & 1) * T;
+        for (Py_ssize_t j = 0; j < P; j++)
+            pk[j * B + row[j]]++;
+    }
+    for (Py_ssize_t j = 0; j < P; j++) {
+        for (Py_ssize_t b = 0; b < n_bins; b++) {
+            const int64_t cjb = part[j * B + b] + part[T + j * B + b];
+            counts[j * n_bins + b] = cjb;
+            inv[j * B + b] = 1.0 / (double)(cjb > 1 ? cjb : 1);
+        }
+        inv[j * B + n_bins] = 0.0;
+    }
+    for (Py_ssize_t k = 0; k < m; k++) {
+        const uint8_t *row = code + cand[k] * P;
+        double mx = 0.0;
+        for (Py_ssize_t j = 0; j < P; j++) {
+            const double t = inv[j * B + row[j]];
+            mx = t > mx ? t : mx;
+        }
+        p[k] = mx;
+    }
+}
+
+PyDoc_STRVAR(sampler_weights_doc,
+             "sampler_weights(code, P, n, n_bins, cand, counts, p)\n\n"
+             "code: (n, P) bytes from observations(); cand: m int64 pixel indices in [0, n); counts:\n"
+             "writable int64 (P x n_bins); p: writable float64 (m). Fills counts with the observed\n"
+             "candidates per exposure and value bin, and p[k] with the largest 1 / max(1, count) over\n"
+             "the exposures where candidate k is observed (0 where none). Releases the GIL.");
+
+static PyObject *sampler_weights(PyObject *self, PyObject *args)
+{
+    Py_buffer code, cand, counts, p;
+    Py_ssize_t P, n, n_bins;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nnny*w*w*", &code, &P, &n, &n_bins, &cand, &counts, &p))
+        return NULL;
+    {
+        const Py_ssize_t m = cand.len / (Py_ssize_t)sizeof(int64_t);
+        int bad = P < 1 || n < 0 || n_bins < 1 || n_bins > 254 || code.len != n * P ||
+                  cand.len != m * (Py_ssize_t)sizeof(int64_t) ||
+                  counts.len != P * n_bins * (Py_ssize_t)sizeof(int64_t) || p.len != m * (Py_ssize_t)sizeof(double);
+        const int64_t *ck = (const int64_t *)cand.buf;
+        for (Py_ssize_t k = 0; k < m && !bad; k++)
+            bad = ck[k] < 0 || ck[k] >= n;
+        for (Py_ssize_t e = 0; e < code.len && !bad; e++)
+            bad = ((const uint8_t *)code.buf)[e] > n_bins;
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected (n, P) codes in 0..n_bins, candidate indices in [0, n), P x n_bins int64 "
+                         "counts and one float64 per candidate, got P %zd, n %zd, n_bins %zd and %zd, %zd, %zd, "
+                         "%zd bytes",
+                         P, n, n_bins, code.len, cand.len, counts.len, p.len);
+            goto done;
+        }
+        int64_t *part = (int64_t *)PyMem_RawMalloc((size_t)(2 * P * (n_bins + 1)) * sizeof(int64_t));
+        double *inv = (double *)PyMem_RawMalloc((size_t)(P * (n_bins + 1)) * sizeof(double));
+        if (!part || !inv) {
+            PyMem_RawFree(part);
+            PyMem_RawFree(inv);
+            PyErr_NoMemory();
+            goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        code_weights((const uint8_t *)code.buf, ck, P, m, n_bins, (int64_t *)counts.buf, (double *)p.buf, part, inv);
+        Py_END_ALLOW_THREADS
+        PyMem_RawFree(part);
+        PyMem_RawFree(inv);
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&code);
     PyBuffer_Release(&cand);
     PyBuffer_Release(&counts);
     PyBuffer_Release(&p);
@@ -461,8 +491,8 @@ done:
 static PyMethodDef methods[] = {
     {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
     {"reduce_pairs", reduce_pairs, METH_VARARGS, reduce_pairs_doc},
-    {"joint_hist", joint_hist, METH_VARARGS, joint_hist_doc},
     {"partner_hist", partner_hist, METH_VARARGS, partner_hist_doc},
+    {"observations", observations, METH_VARARGS, observations_doc},
     {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},
     {NULL, NULL, 0, NULL},
 };

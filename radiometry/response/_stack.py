@@ -908,16 +908,38 @@ def _size(shape: tuple[int, ...]) -> str:
     return f"{shape[1]}x{shape[0]}" + (f"x{shape[2]}" if len(shape) == 3 else "")
 
 
+#: Value bins of the stratified sampler (:func:`sample_pixels`).
+SAMPLER_BINS = 64
+
+
 def channel_observations(stack: Stack, channel: int) -> tuple[NDArray[np.integer], NDArray[np.bool_]]:
-    """Levels ``(P, n)`` of one channel and their observation mask (found once per stack)."""
-    lev = stack.levels_idx[:, :, channel]
+    """Levels ``(P, n)`` of one channel and their observation mask (found once per stack).
+
+    With the compiled kernel the same pass also counts each pixel's observations and finds the
+    sampler's value bins (:func:`_inclusion_weights`), cached with the mask.
+    """
+    lev = stack.levels_idx
     key = ("observations", channel)
     if key not in stack.cache:
-        stack.cache[key] = observation_mask(
-            lev, stack.clip.black[channel], stack.clip.saturation[channel], axis=0
-        )
+        kernel = response_kernel()
+        P, n, C = lev.shape
+        if kernel is not None and lev.dtype in (np.uint8, np.uint16) and lev.flags.c_contiguous:
+            obs_u8 = np.empty((P, n), np.uint8)
+            n_obs = np.empty(n, np.int64)
+            code = np.empty((n, P), np.uint8)
+            kernel.observations(
+                lev, lev.dtype.itemsize, P, n, C, channel, int(stack.clip.black[channel]),
+                int(stack.clip.saturation[channel]), SAMPLER_BINS, stack.levels, obs_u8, n_obs, code,
+            )
+            stack.cache[key] = obs_u8.view(np.bool_)
+            stack.cache[("observations per pixel", channel)] = n_obs
+            stack.cache[("sampler codes", channel)] = code
+        else:
+            stack.cache[key] = observation_mask(
+                lev[:, :, channel], stack.clip.black[channel], stack.clip.saturation[channel], axis=0
+            )
     obs: NDArray[np.bool_] = stack.cache[key]
-    return lev, obs
+    return lev[:, :, channel], obs
 
 
 def no_observations_error(stack: Stack, channel: int) -> ValueError:
@@ -974,7 +996,7 @@ def sample_pixels(
     lev, obs = channel_observations(stack, channel)
     P = lev.shape[0]
     L = stack.levels
-    n_bins = 64
+    n_bins = SAMPLER_BINS
     key_n = ("observations per pixel", channel)
     if key_n not in stack.cache:
         stack.cache[key_n] = np.count_nonzero(obs, axis=0)
@@ -1016,18 +1038,19 @@ def _inclusion_weights(
     """``max_j 1 / n_jb`` over the exposures ``j`` where each candidate is observed (0: none).
 
     ``n_jb`` counts the observed candidates of exposure ``j`` in value bin ``b`` (64 bins of
-    levels). In the compiled kernel when it is built (two passes over the candidates' levels),
-    else in numpy from value bins found once per stack; the same numbers either way.
+    levels). In the compiled kernel when it is built (two passes over the candidates' value
+    bins, found once per stack by :func:`channel_observations`), else in numpy from value bins
+    found once per stack; the same numbers either way.
     """
     lev_all = stack.levels_idx
     P, n, C = lev_all.shape
     L = stack.levels
     kernel = response_kernel()
-    if kernel is not None and lev_all.dtype in (np.uint8, np.uint16) and lev_all.flags.c_contiguous:
+    code = stack.cache.get(("sampler codes", channel))
+    if kernel is not None and code is not None and n_bins == SAMPLER_BINS:
         out = np.empty(cand.size)
         kernel.sampler_weights(
-            lev_all, lev_all.dtype.itemsize, np.ascontiguousarray(obs), cand.astype(np.int64),
-            P, n, C, channel, n_bins, L, np.zeros((P, n_bins), np.int64), out,
+            code, P, n, n_bins, np.ascontiguousarray(cand, np.int64), np.zeros((P, n_bins), np.int64), out
         )
         return out
     key_c = ("sampler bins", channel)
