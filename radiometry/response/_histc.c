@@ -1,7 +1,7 @@
 /* Kernels of the response calibration (see _stack.py and debevec1997.py): the partner statistics
  * of two 8-bit frames, every channel in one pass (clip_histograms); the observation masks, counts
  * and value bins of a population, and the value-stratified sampler's inclusion weights
- * (sample_pixels); the pair products of Debevec's reduced normal equations and their
+ * (sample_pixels); the noise estimate's Immerkaer operator (estimate_noise_codes); the pair products of Debevec's reduced normal equations and their
  * symmetrisation (reduced_normal_equations). Each computes exactly what the numpy/OpenCV
  * fallback computes (integer counts and sums, maxima, or sums in the same order); the GIL is
  * released.
@@ -10,6 +10,7 @@
 #include <Python.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <limits.h>
 
 /* Partner statistics of a pair of 8-bit frames without the joint table: for every counted pixel
  * i and channel c, at level a = a[i, c], the count, the sum of b[i, c] and the sum of its square.
@@ -488,11 +489,112 @@ done:
     return result;
 }
 
+/* Immerkaer's noise operator at the 6 x 6 neighbourhoods (rows r-2..r+3, columns c-2..c+3) of
+ * pixels of one frame (quality.estimate_noise_codes): where every code of the neighbourhood is in
+ * [lo, hi), |M * centre 3 x 3| and |M * the 3 x 3 of 2 x 2 block means|, M = [1 -2 1; -2 4 -2;
+ * 1 -2 1]. Integer sums (the block means' sum times 0.25 at the end): the same values as numpy's
+ * exact float32 arithmetic. */
+#define IMMERKAER(NAME, T)                                                                                     \
+    static Py_ssize_t NAME(const T *restrict im, Py_ssize_t W, Py_ssize_t nch, Py_ssize_t ch,                  \
+                           const int64_t *restrict r, const int64_t *restrict col, const uint8_t *restrict take, \
+                           Py_ssize_t m, int64_t lo, int64_t hi, double *restrict o1, double *restrict o2)   \
+    {                                                                                                          \
+        static const int Mk[3][3] = {{1, -2, 1}, {-2, 4, -2}, {1, -2, 1}};                                     \
+        Py_ssize_t k = 0;                                                                                      \
+        for (Py_ssize_t p = 0; p < m; p++) {                                                                   \
+            if (!take[p])                                                                                      \
+                continue;                                                                                      \
+            const T *base = im + ((r[p] - 2) * W + (col[p] - 2)) * nch + ch;                                   \
+            int64_t v[6][6], mn = INT64_MAX, mx = INT64_MIN;                                                   \
+            for (int y = 0; y < 6; y++)                                                                        \
+                for (int x = 0; x < 6; x++) {                                                                  \
+                    const int64_t q = (int64_t)base[(y * W + x) * nch];                                        \
+                    v[y][x] = q;                                                                               \
+                    mn = q < mn ? q : mn;                                                                      \
+                    mx = q > mx ? q : mx;                                                                      \
+                }                                                                                              \
+            if (mn < lo || mx >= hi)                                                                           \
+                continue;                                                                                      \
+            int64_t s1 = 0, s2 = 0;                                                                            \
+            for (int a = 0; a < 3; a++)                                                                        \
+                for (int b = 0; b < 3; b++) {                                                                  \
+                    s1 += Mk[a][b] * v[1 + a][1 + b];                                                          \
+                    s2 += Mk[a][b] * (v[2 * a][2 * b] + v[2 * a][2 * b + 1] + v[2 * a + 1][2 * b] +            \
+                                      v[2 * a + 1][2 * b + 1]);                                                \
+                }                                                                                              \
+            o1[k] = (double)(s1 < 0 ? -s1 : s1);                                                               \
+            o2[k] = (double)(s2 < 0 ? -s2 : s2) * 0.25;                                                        \
+            k++;                                                                                               \
+        }                                                                                                      \
+        return k;                                                                                              \
+    }
+IMMERKAER(immerkaer8, uint8_t)
+IMMERKAER(immerkaer16, uint16_t)
+#undef IMMERKAER
+
+PyDoc_STRVAR(immerkaer_doc,
+             "immerkaer(image, itemsize, H, W, nch, ch, r, col, take, lo, hi, out1, out2) -> int\n\n"
+             "image: a C-contiguous (H, W, nch) uint8 (itemsize 1) or uint16 (2) buffer; r, col: m int64\n"
+             "pixel rows and columns with 2 <= r < H - 3 and 2 <= col < W - 3; take: m bytes (0: skip the\n"
+             "pixel). For each taken pixel whose 6 x 6 neighbourhood of channel ch has every code in\n"
+             "[lo, hi), writes |M * centre 3 x 3| to out1 and |M * 3 x 3 of 2 x 2 block means| to out2\n"
+             "(writable float64, at least m each), in pixel order; returns how many. Releases the GIL.");
+
+static PyObject *immerkaer(PyObject *self, PyObject *args)
+{
+    Py_buffer im, rb, cb, tb, o1, o2;
+    Py_ssize_t itemsize, H, W, nch, ch;
+    long long lo, hi;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nnnnny*y*y*LLw*w*", &im, &itemsize, &H, &W, &nch, &ch, &rb, &cb, &tb, &lo, &hi,
+                          &o1, &o2))
+        return NULL;
+    {
+        const Py_ssize_t m = rb.len / (Py_ssize_t)sizeof(int64_t);
+        const int64_t *r = (const int64_t *)rb.buf, *c = (const int64_t *)cb.buf;
+        int bad = (itemsize != 1 && itemsize != 2) || H < 6 || W < 6 || nch < 1 || ch < 0 || ch >= nch ||
+                  im.len != H * W * nch * itemsize || rb.len != m * (Py_ssize_t)sizeof(int64_t) ||
+                  cb.len != rb.len || tb.len != m || o1.len < m * (Py_ssize_t)sizeof(double) ||
+                  o2.len < m * (Py_ssize_t)sizeof(double);
+        for (Py_ssize_t p = 0; p < m && !bad; p++)
+            bad = r[p] < 2 || r[p] >= H - 3 || c[p] < 2 || c[p] >= W - 3;
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected an (H, W, nch) image of itemsize 1 or 2, m int64 rows and columns at least 2 "
+                         "from the top/left and 3 from the bottom/right edge, m take bytes and two outputs of "
+                         "m float64, got H %zd, W %zd, nch %zd, ch %zd, itemsize %zd and %zd, %zd, %zd, %zd, "
+                         "%zd, %zd bytes",
+                         H, W, nch, ch, itemsize, im.len, rb.len, cb.len, tb.len, o1.len, o2.len);
+            goto done;
+        }
+        Py_ssize_t k;
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 1)
+            k = immerkaer8((const uint8_t *)im.buf, W, nch, ch, r, c, (const uint8_t *)tb.buf, m, lo, hi,
+                           (double *)o1.buf, (double *)o2.buf);
+        else
+            k = immerkaer16((const uint16_t *)im.buf, W, nch, ch, r, c, (const uint8_t *)tb.buf, m, lo, hi,
+                            (double *)o1.buf, (double *)o2.buf);
+        Py_END_ALLOW_THREADS
+        result = PyLong_FromSsize_t(k);
+    }
+done:
+    PyBuffer_Release(&im);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&tb);
+    PyBuffer_Release(&o1);
+    PyBuffer_Release(&o2);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
     {"reduce_pairs", reduce_pairs, METH_VARARGS, reduce_pairs_doc},
     {"partner_hist", partner_hist, METH_VARARGS, partner_hist_doc},
     {"observations", observations, METH_VARARGS, observations_doc},
+    {"immerkaer", immerkaer, METH_VARARGS, immerkaer_doc},
     {"sampler_weights", sampler_weights, METH_VARARGS, sampler_weights_doc},
     {NULL, NULL, 0, NULL},
 };

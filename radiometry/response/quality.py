@@ -83,9 +83,54 @@ def estimate_noise_codes(
     scale = 2**stack.bit_depth // stack.levels
     lo = (stack.clip.black[channel] + 1) * scale
     hi = stack.clip.saturation[channel] * scale
+    nch = 1 if stack.images[0].ndim == 2 else stack.images[0].shape[2]
+    a1, a2 = _immerkaer_kernel(stack, channel, r, col, obs[sel], lo, hi, nch)
+    if a1 is None:
+        a1, a2 = _immerkaer_numpy(stack, channel, r, col, obs[sel], lo, hi, nch, W)
+    if a1.size < 20:
+        return float("nan")
+    # white noise: the 2x2 means have half its sigma; noise correlated over a few pixels
+    # (demosaicing, film grain, resampling, JPEG) keeps more of it at the coarser scale
+    s1 = 1.4826 * float(np.median(a1)) / 6.0
+    s2 = 2.0 * 1.4826 * float(np.median(a2)) / 6.0
+    return max(s1, s2)
+
+
+def _immerkaer_kernel(
+    stack: Stack, channel: int, r: NDArray[np.intp], col: NDArray[np.intp], obs: NDArray[np.bool_],
+    lo: int, hi: int, nch: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | tuple[None, None]:
+    """:func:`_immerkaer_numpy` in the compiled kernel (the same values), or ``(None, None)``."""
+    from camoptics.radiometry.response._stack import response_kernel
+
+    kernel = response_kernel()
+    ims = stack.images
+    if kernel is None or any(im.dtype not in (np.uint8, np.uint16) for im in ims):
+        return None, None
+    H, W = stack.shape
+    m = r.size
+    r64, c64 = np.ascontiguousarray(r, np.int64), np.ascontiguousarray(col, np.int64)
+    take = np.ascontiguousarray(obs.T).view(np.uint8)  # (P, m)
+    a1, a2 = np.empty(len(ims) * m), np.empty(len(ims) * m)
+    k = 0
+    for j, im in enumerate(ims):
+        k += kernel.immerkaer(
+            np.ascontiguousarray(im), im.dtype.itemsize, H, W, nch, 0 if nch == 1 else channel, r64, c64,
+            take[j], int(lo), int(hi), a1[k:], a2[k:],
+        )
+    return a1[:k], a2[:k]
+
+
+def _immerkaer_numpy(
+    stack: Stack, channel: int, r: NDArray[np.intp], col: NDArray[np.intp], obs: NDArray[np.bool_],
+    lo: int, hi: int, nch: int, W: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Immerkaer's operator at the observations' 6x6 neighbourhoods whose codes are in [lo, hi).
+
+    ``|M * centre 3x3|`` and ``|M * 3x3 of 2x2 block means|``, frame after frame.
+    """
     offs = np.arange(-2, 4)
     # flat offsets of the 6x6 neighbourhoods into each image's buffer, found once for all frames
-    nch = 1 if stack.images[0].ndim == 2 else stack.images[0].shape[2]
     flat = ((r[:, None, None] + offs[None, :, None]) * W + (col[:, None, None] + offs[None, None, :]))
     flat = flat * nch + (0 if nch == 1 else channel)
     m3 = _M.ravel().astype(np.float32)
@@ -95,7 +140,7 @@ def estimate_noise_codes(
     for j, im in enumerate(stack.images):
         buf = im.reshape(-1) if im.flags.c_contiguous else np.ascontiguousarray(im).reshape(-1)
         np.take(buf, flat, out=nbhd[j])
-    raw = nbhd[obs[sel].T]
+    raw = nbhd[obs.T]
     # M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
     flat36 = raw.reshape(-1, 36)
     ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
@@ -107,13 +152,7 @@ def estimate_noise_codes(
     blocks = (rows[:, :, 0::2] + rows[:, :, 1::2]) * np.float32(0.25)
     a1 = np.abs(c3 @ m3).astype(np.float64)
     a2 = np.abs(blocks.reshape(-1, 9) @ m3).astype(np.float64)
-    if a1.size < 20:
-        return float("nan")
-    # white noise: the 2x2 means have half its sigma; noise correlated over a few pixels
-    # (demosaicing, film grain, resampling, JPEG) keeps more of it at the coarser scale
-    s1 = 1.4826 * float(np.median(a1)) / 6.0
-    s2 = 2.0 * 1.4826 * float(np.median(a2)) / 6.0
-    return max(s1, s2)
+    return a1, a2
 
 
 def reprojection_residuals(

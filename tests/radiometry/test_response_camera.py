@@ -211,3 +211,32 @@ def test_reduced_normal_equations_same_with_and_without_the_kernel(monkeypatch) 
         out.append(debevec1997.reduced_normal_equations(z, a, np.log(st.times_s), 256))
     for x, y in zip(*out, strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("kind", ["rgb8", "y16"])
+def test_noise_estimate_and_observations_same_with_and_without_the_kernel(kind: str, monkeypatch) -> None:
+    # the compiled observation masks (with the sampler's value bins) and Immerkaer operator
+    # against numpy: the same masks, counts and noise figures exactly (integer arithmetic)
+    from camoptics.radiometry.response import _stack, quality
+
+    imgs, times, _ = render(BRACKETS[0])
+    if kind == "y16":  # 16-bit codes, one channel, 1024 fitted levels
+        imgs = [np.ascontiguousarray(im[..., 1]).astype(np.uint16) * 257 for im in imgs]
+    out = []
+    for ext in (True, False):
+        monkeypatch.setattr(_stack, "USE_EXTENSION", ext)
+        st = _stack.prepare_stack(imgs, times, population=20000, rng=np.random.default_rng(0))
+        got = []
+        for c in range(st.n_channels):
+            lev, obs = _stack.channel_observations(st, c)
+            np.testing.assert_array_equal(
+                obs, observation_mask(lev, st.clip.black[c], st.clip.saturation[c], axis=0)
+            )
+            z, o, _, idx = _stack.channel_sample(st, c, 3000, np.random.default_rng(c), 0.25)
+            got.append((obs, z, o, quality.estimate_noise_codes(st, c, idx, o)))
+        out.append(got)
+    for (o1, z1, s1, n1), (o2, z2, s2, n2) in zip(*out, strict=True):
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(z1, z2)
+        np.testing.assert_array_equal(s1, s2)
+        assert np.isfinite(n1) and n1 == n2
