@@ -502,6 +502,14 @@ done:
         static const int Mk[3][3] = {{1, -2, 1}, {-2, 4, -2}, {1, -2, 1}};                                     \
         Py_ssize_t k = 0;                                                                                      \
         for (Py_ssize_t p = 0; p < m; p++) {                                                                   \
+            /* the rows of a pixel 8 ahead (they are scattered over the frame: memory latency) */           \
+            if (p + 8 < m && take[p + 8]) {                                                                    \
+                const T *ahead = im + ((r[p + 8] - 2) * W + (col[p + 8] - 2)) * nch;                           \
+                for (int y = 0; y < 6; y++) {                                                                  \
+                    __builtin_prefetch(ahead + y * W * nch);                                                   \
+                    __builtin_prefetch(ahead + y * W * nch + 6 * nch - 1);                                     \
+                }                                                                                              \
+            }                                                                                                  \
             if (!take[p])                                                                                      \
                 continue;                                                                                      \
             const T *base = im + ((r[p] - 2) * W + (col[p] - 2)) * nch + ch;                                   \
