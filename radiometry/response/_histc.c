@@ -353,8 +353,13 @@ static PyObject *sampler_weights(PyObject *self, PyObject *args)
         const int64_t *ck = (const int64_t *)cand.buf;
         for (Py_ssize_t k = 0; k < m && !bad; k++)
             bad = ck[k] < 0 || ck[k] >= n;
-        for (Py_ssize_t e = 0; e < code.len && !bad; e++)
-            bad = ((const uint8_t *)code.buf)[e] > n_bins;
+        if (!bad) { /* the largest code, without a branch (vectorised): bins index the tables below */
+            const uint8_t *cb = (const uint8_t *)code.buf;
+            uint8_t top = 0;
+            for (Py_ssize_t e = 0; e < code.len; e++)
+                top = cb[e] > top ? cb[e] : top;
+            bad = top > n_bins;
+        }
         if (bad) {
             PyErr_Format(PyExc_ValueError,
                          "expected (n, P) codes in 0..n_bins, candidate indices in [0, n), P x n_bins int64 "
