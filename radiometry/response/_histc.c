@@ -6,6 +6,13 @@
  * fallback computes (integer counts and sums, maxima, or sums in the same order); the GIL is
  * released.
  */
+/* The sums must round as numpy's do: no fused multiply-adds (a compiler may contract a * b + c
+ * where the target has them) */
+#if defined(__clang__)
+#pragma clang fp contract(off)
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stddef.h>
@@ -602,9 +609,73 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(rne_vectors_doc,
+             "rne_vectors(z, a, log_t, s, abs_, N, P, L, diag, c1, c2)\n\n"
+             "For the observations a[i, j] > 0 of (N, P) levels z (int64) and squared weights a (float64),\n"
+             "row by row (numpy's boolean-mask order), with s and abs_ (N float64) the rows' sums of a and\n"
+             "of a * log_t: adds a - a * a / s[i] to diag, a * log_t[j] to c1 and a * (abs_[i] / s[i]) to c2\n"
+             "(writable float64, L each) at level z[i, j]: the three np.bincount sums of\n"
+             "debevec1997.reduced_normal_equations, in the same order. Releases the GIL.");
+
+static PyObject *rne_vectors(PyObject *self, PyObject *args)
+{
+    Py_buffer zb, ab, tb, sb, qb, db, c1b, c2b;
+    Py_ssize_t N, P, L;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*nnnw*w*w*", &zb, &ab, &tb, &sb, &qb, &N, &P, &L, &db, &c1b, &c2b))
+        return NULL;
+    {
+        const int64_t *z = (const int64_t *)zb.buf;
+        int bad = N < 0 || P < 1 || L < 1 || zb.len != N * P * (Py_ssize_t)sizeof(int64_t) ||
+                  ab.len != N * P * (Py_ssize_t)sizeof(double) || tb.len != P * (Py_ssize_t)sizeof(double) ||
+                  sb.len != N * (Py_ssize_t)sizeof(double) || qb.len != sb.len ||
+                  db.len != L * (Py_ssize_t)sizeof(double) || c1b.len != db.len || c2b.len != db.len;
+        for (Py_ssize_t e = 0; e < N * P && !bad; e++)
+            bad = z[e] < 0 || z[e] >= L;
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected (N, P) int64 levels in [0, L) and float64 weights, P log times, N row sums and "
+                         "three outputs of L float64, got N %zd, P %zd, L %zd and %zd, %zd, %zd, %zd, %zd, %zd bytes",
+                         N, P, L, zb.len, ab.len, tb.len, sb.len, db.len, c1b.len);
+            goto done;
+        }
+        const double *a = (const double *)ab.buf, *lt = (const double *)tb.buf, *sv = (const double *)sb.buf,
+                     *qv = (const double *)qb.buf;
+        double *d = (double *)db.buf, *c1 = (double *)c1b.buf, *c2 = (double *)c2b.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < N; i++) {
+            const double inv = 1.0 / sv[i], q = qv[i] / sv[i];
+            for (Py_ssize_t j = 0; j < P; j++) {
+                const double v = a[i * P + j];
+                if (!(v > 0.0))
+                    continue;
+                const int64_t l = z[i * P + j];
+                d[l] += v - v * v * inv;
+                c1[l] += v * lt[j];
+                c2[l] += v * q;
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&zb);
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&tb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&qb);
+    PyBuffer_Release(&db);
+    PyBuffer_Release(&c1b);
+    PyBuffer_Release(&c2b);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
     {"reduce_pairs", reduce_pairs, METH_VARARGS, reduce_pairs_doc},
+    {"rne_vectors", rne_vectors, METH_VARARGS, rne_vectors_doc},
     {"partner_hist", partner_hist, METH_VARARGS, partner_hist_doc},
     {"observations", observations, METH_VARARGS, observations_doc},
     {"immerkaer", immerkaer, METH_VARARGS, immerkaer_doc},

@@ -12,3 +12,6 @@ def immerkaer(
     image: Any, itemsize: int, H: int, W: int, nch: int, ch: int, r: Any, col: Any, take: Any, lo: int, hi: int,
     out1: Any, out2: Any,
 ) -> int: ...
+def rne_vectors(
+    z: Any, a: Any, log_t: Any, s: Any, abs_: Any, N: int, P: int, L: int, diag: Any, c1: Any, c2: Any
+) -> None: ...

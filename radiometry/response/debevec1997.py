@@ -118,22 +118,32 @@ def reduced_normal_equations(
     vals = a[nz]
     inv_s = np.repeat(1.0 / s, per_pixel)
     M = _pair_matrix(rows, cols, vals, inv_s, z.shape[1], L)
-    # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
-    diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
+    ab = a * log_t[None, :]
+    abs_ = ab.sum(axis=1)
     kernel = response_kernel()
-    if kernel is not None:  # the same operations, blocked (the transposed read misses the cache)
+    if kernel is not None:
+        # the three bincounts below in one pass, the same sums in the same order; the pair table
+        # symmetrised in blocks (numpy's transposed read misses the cache)
+        diag, c1, c2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        N, P = z.shape
+        kernel.rne_vectors(
+            np.ascontiguousarray(z, np.int64), np.ascontiguousarray(a, np.float64),
+            np.ascontiguousarray(log_t, np.float64), np.ascontiguousarray(s, np.float64),
+            np.ascontiguousarray(abs_, np.float64), N, P, L, diag, c1, c2,
+        )
+        c = c1 - c2
         H = M
-        kernel.reduce_pairs(H, np.ascontiguousarray(diag, np.float64), L)
+        kernel.reduce_pairs(H, diag, L)
     else:
+        # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
+        diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
         H = M + M.T
         np.negative(H, out=H)
         H[np.diag_indices(L)] += diag
-    ab = a * log_t[None, :]
-    abs_ = ab.sum(axis=1)
-    # c = sum_ij a_ij ln t_j e_z - sum_i (sum_j a_ij ln t_j) a_i / s_i
-    c = cast("NDArray[np.float64]", np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
-        cols, weights=(a * (abs_ / s)[:, None])[nz], minlength=L
-    ))
+        # c = sum_ij a_ij ln t_j e_z - sum_i (sum_j a_ij ln t_j) a_i / s_i
+        c = cast("NDArray[np.float64]", np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
+            cols, weights=(a * (abs_ / s)[:, None])[nz], minlength=L
+        ))
     K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s))
     return H, c, float(vals.sum()), K
 
@@ -200,13 +210,16 @@ def _solve_free(H: NDArray[np.float64], c: NDArray[np.float64], mid: int) -> NDA
     n = H.shape[0] - 1
 
     def without_mid() -> NDArray[np.float64]:
-        Hk = np.empty((n, n), order="F")  # one copy without row and column mid, for LAPACK
+        # one copy without row and column mid, row by row; H is exactly symmetric (the pair table
+        # is symmetrised, the smoothness stencil is), so its transpose, the Fortran-ordered view
+        # LAPACK takes without a copy, is the same matrix
+        Hk = np.empty((n, n))
         Hk[:mid, :mid] = H[:mid, :mid]
         Hk[:mid, mid:] = H[:mid, mid + 1 :]
         Hk[mid:, :mid] = H[mid + 1 :, :mid]
         Hk[mid:, mid:] = H[mid + 1 :, mid + 1 :]
         Hk[np.diag_indices_from(Hk)] += 1e-10 * float(np.trace(Hk)) / n
-        return Hk
+        return Hk.T
 
     ck = np.delete(c, mid)
     # one LAPACK call (Cholesky factor and solve): scipy.linalg.solve's checks cost more than
