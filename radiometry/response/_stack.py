@@ -886,8 +886,9 @@ def prepare_stack(
                 else mid.astype(np.float32).mean(axis=2)
             )
         kernel = np.ones((3, 3), np.uint8)
-        rng_img = cv2.dilate(mid, kernel).astype(np.float32) - cv2.erode(mid, kernel).astype(np.float32)
-        con = np.ascontiguousarray(rng_img[oy::s, ox::s]).ravel()
+        # the 3x3 range at the population pixels only (taken before the conversion to float)
+        dil, ero = cv2.dilate(mid, kernel)[oy::s, ox::s], cv2.erode(mid, kernel)[oy::s, ox::s]
+        con = (dil.astype(np.float32) - ero.astype(np.float32)).ravel()
     return Stack(
         levels_idx=stack,
         pixel_index=pix,

@@ -92,6 +92,7 @@ def reduced_normal_equations(
     a: NDArray[np.float64],
     log_t: NDArray[np.float64],
     L: int,
+    constant: bool = True,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float]:
     """Data part of the normal equations in ``g`` after eliminating ``ln E_i`` exactly.
 
@@ -100,6 +101,9 @@ def reduced_normal_equations(
     ``ln E_i`` block is diagonal; with ``U`` the sparse ``N x L`` matrix of ``a_ij`` at
     ``(i, z_ij)`` and ``s_i = sum_j a_ij``,
     ``H = diag(sum a at z) - U^T diag(1/s) U`` and the matching right-hand side.
+
+    With ``constant=False`` the constant ``K`` (needed only to compare residuals, by the
+    L-curve and the cross-validation) is not computed and returned as NaN.
 
     Returns
     -------
@@ -144,7 +148,7 @@ def reduced_normal_equations(
         c = cast("NDArray[np.float64]", np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
             cols, weights=(a * (abs_ / s)[:, None])[nz], minlength=L
         ))
-    K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s))
+    K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s)) if constant else float("nan")
     return H, c, float(vals.sum()), K
 
 
@@ -355,7 +359,7 @@ def solve_g(
         a = a * design_weight[:, None]
     log_t = np.log(times_s)
     S = smoothness_matrix(L, w)
-    H, c, total, K = reduced_normal_equations(z, a, log_t, L)
+    H, c, total, K = reduced_normal_equations(z, a, log_t, L, constant=smoothness == "lcurve")
     if smoothness == "cv":
         rng = np.random.default_rng(0) if rng is None else rng
         fold = rng.random(z.shape[0]) < 0.5
