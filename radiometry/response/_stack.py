@@ -1044,7 +1044,7 @@ def _inclusion_weights(
     found once per stack; the same numbers either way.
     """
     lev_all = stack.levels_idx
-    P, n, C = lev_all.shape
+    P, n, _ = lev_all.shape
     L = stack.levels
     kernel = response_kernel()
     code = stack.cache.get(("sampler codes", channel))

@@ -140,7 +140,7 @@ def reduced_normal_equations(
         kernel.reduce_pairs(H, diag, L)
     else:
         # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
-        diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
+        diag = cast("NDArray[np.float64]", np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L))
         H = M + M.T
         np.negative(H, out=H)
         H[np.diag_indices(L)] += diag

@@ -84,9 +84,10 @@ def estimate_noise_codes(
     lo = (stack.clip.black[channel] + 1) * scale
     hi = stack.clip.saturation[channel] * scale
     nch = 1 if stack.images[0].ndim == 2 else stack.images[0].shape[2]
-    a1, a2 = _immerkaer_kernel(stack, channel, r, col, obs[sel], lo, hi, nch)
-    if a1 is None:
-        a1, a2 = _immerkaer_numpy(stack, channel, r, col, obs[sel], lo, hi, nch, W)
+    found = _immerkaer_kernel(stack, channel, r, col, obs[sel], lo, hi, nch)
+    if found is None:
+        found = _immerkaer_numpy(stack, channel, r, col, obs[sel], lo, hi, nch, W)
+    a1, a2 = found
     if a1.size < 20:
         return float("nan")
     # white noise: the 2x2 means have half its sigma; noise correlated over a few pixels
@@ -99,14 +100,14 @@ def estimate_noise_codes(
 def _immerkaer_kernel(
     stack: Stack, channel: int, r: NDArray[np.intp], col: NDArray[np.intp], obs: NDArray[np.bool_],
     lo: int, hi: int, nch: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]] | tuple[None, None]:
-    """:func:`_immerkaer_numpy` in the compiled kernel (the same values), or ``(None, None)``."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """:func:`_immerkaer_numpy` in the compiled kernel (the same values), or None without it."""
     from camoptics.radiometry.response._stack import response_kernel
 
     kernel = response_kernel()
     ims = stack.images
     if kernel is None or any(im.dtype not in (np.uint8, np.uint16) for im in ims):
-        return None, None
+        return None
     H, W = stack.shape
     m = r.size
     r64, c64 = np.ascontiguousarray(r, np.int64), np.ascontiguousarray(col, np.int64)
