@@ -1,10 +1,15 @@
-/* Kernels of the response calibration (see _stack.py and debevec1997.py): the partner statistics
- * of two 8-bit frames, every channel in one pass (clip_histograms); the observation masks, counts
- * and value bins of a population, and the value-stratified sampler's inclusion weights
- * (sample_pixels); the noise estimate's Immerkaer operator (estimate_noise_codes); the pair products of Debevec's reduced normal equations and their
- * symmetrisation (reduced_normal_equations). Each computes exactly what the numpy/OpenCV
- * fallback computes (integer counts and sums, maxima, or sums in the same order); the GIL is
- * released.
+/* Kernels of the response calibration (see _stack.py, quality.py and debevec1997.py):
+ *
+ * - subsample: the population's regular subset of a frame (prepare_stack);
+ * - partner_hist: the partner statistics of two 8-bit frames, every channel in one pass
+ *   (clip_histograms);
+ * - observations, sampler_weights: the observation masks, counts and value bins of a population,
+ *   and the value-stratified sampler's inclusion weights (sample_pixels);
+ * - immerkaer: the noise estimate's operator at the sample pixels (estimate_noise_codes);
+ * - pair_products, reduce_pairs, rne_vectors: Debevec's reduced normal equations.
+ *
+ * Each computes exactly what the numpy/OpenCV fallback computes (integer counts and sums,
+ * maxima, or floating-point sums in the same order); the GIL is released.
  */
 /* The sums must round as numpy's do: no fused multiply-adds (a compiler may contract a * b + c
  * where the target has them) */
@@ -672,10 +677,66 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(subsample_doc,
+             "subsample(image, itemsize, H, W, nch, C, oy, ox, s, out)\n\n"
+             "image: a C-contiguous (H, W, nch) buffer of itemsize 1 or 2; out: writable (h, w, C) of the same\n"
+             "itemsize, h = len(range(oy, H, s)), w = len(range(ox, W, s)), C <= nch. Copies the first C\n"
+             "channels of every s-th pixel of every s-th row from (oy, ox): image[oy::s, ox::s, :C].");
+
+static PyObject *subsample(PyObject *self, PyObject *args)
+{
+    Py_buffer im, out;
+    Py_ssize_t itemsize, H, W, nch, C, oy, ox, s;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nnnnnnnnw*", &im, &itemsize, &H, &W, &nch, &C, &oy, &ox, &s, &out))
+        return NULL;
+    {
+        const Py_ssize_t h = (s > 0 && oy >= 0 && oy < H) ? (H - 1 - oy) / s + 1 : 0;
+        const Py_ssize_t w = (s > 0 && ox >= 0 && ox < W) ? (W - 1 - ox) / s + 1 : 0;
+        if ((itemsize != 1 && itemsize != 2) || s < 1 || C < 1 || C > nch || h < 1 || w < 1 ||
+            im.len != H * W * nch * itemsize || out.len != h * w * C * itemsize) {
+            PyErr_Format(PyExc_ValueError,
+                         "expected an (H, W, nch) image of itemsize 1 or 2 and an (h, w, C) output, got H %zd, W %zd, "
+                         "nch %zd, C %zd, offset (%zd, %zd), stride %zd and %zd, %zd bytes",
+                         H, W, nch, C, oy, ox, s, im.len, out.len);
+            goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 1) {
+            const uint8_t *src = (const uint8_t *)im.buf;
+            uint8_t *dst = (uint8_t *)out.buf;
+            for (Py_ssize_t y = 0; y < h; y++) {
+                const uint8_t *row = src + ((oy + y * s) * W + ox) * nch;
+                for (Py_ssize_t x = 0; x < w; x++)
+                    for (Py_ssize_t c = 0; c < C; c++)
+                        *dst++ = row[x * s * nch + c];
+            }
+        } else {
+            const uint16_t *src = (const uint16_t *)im.buf;
+            uint16_t *dst = (uint16_t *)out.buf;
+            for (Py_ssize_t y = 0; y < h; y++) {
+                const uint16_t *row = src + ((oy + y * s) * W + ox) * nch;
+                for (Py_ssize_t x = 0; x < w; x++)
+                    for (Py_ssize_t c = 0; c < C; c++)
+                        *dst++ = row[x * s * nch + c];
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&im);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"pair_products", pair_products, METH_VARARGS, pair_products_doc},
     {"reduce_pairs", reduce_pairs, METH_VARARGS, reduce_pairs_doc},
     {"rne_vectors", rne_vectors, METH_VARARGS, rne_vectors_doc},
+    {"subsample", subsample, METH_VARARGS, subsample_doc},
     {"partner_hist", partner_hist, METH_VARARGS, partner_hist_doc},
     {"observations", observations, METH_VARARGS, observations_doc},
     {"immerkaer", immerkaer, METH_VARARGS, immerkaer_doc},

@@ -15,3 +15,6 @@ def immerkaer(
 def rne_vectors(
     z: Any, a: Any, log_t: Any, s: Any, abs_: Any, N: int, P: int, L: int, diag: Any, c1: Any, c2: Any
 ) -> None: ...
+def subsample(
+    image: Any, itemsize: int, H: int, W: int, nch: int, C: int, oy: int, ox: int, s: int, out: Any
+) -> None: ...

@@ -831,10 +831,15 @@ def prepare_stack(
     n_ch = 1 if first.ndim == 2 else first.shape[2]
     C = 3 if n_ch == 4 else n_ch  # drop alpha
     P = len(imgs)
-    # channel by channel: numpy copies a strided plane several times faster than strided pixels
     stack = np.empty((P, h, w_, C), dtype=first.dtype)
+    kernel = response_kernel()
     for j, k in enumerate(order):
-        sub = imgs[k][oy::s, ox::s]
+        im = imgs[k]
+        if kernel is not None and im.dtype in (np.uint8, np.uint16) and im.flags.c_contiguous:
+            kernel.subsample(im, im.dtype.itemsize, H, W, n_ch, C, oy, ox, s, stack[j])
+            continue
+        # channel by channel: numpy copies a strided plane several times faster than strided pixels
+        sub = im[oy::s, ox::s]
         if sub.ndim == 2:
             stack[j, :, :, 0] = sub
         else:
