@@ -33,13 +33,43 @@ OpenCV's calcHist otherwise); the sampler's inclusion weights and Debevec's pair
 (a weighted 2-D histogram of level pairs) are in the same kernel; the observation masks are
 found once per stack; the noise estimate gathers only the observations' neighbourhoods by one
 flat take per frame; the partner test's line is a closed form; the gauge-fixed solve is one
-LAPACK dposv on a copy made once. After (memorial, ~0.12 s a call on the loaded machine): the
-clip histograms ~22 % (15 pair passes over 393k pixels, ~1.3 ms each: the increments are
-latency-bound), the solve ~21 %, the sampler ~11 %, the noise estimate ~11 %, the quality
-figures and the judging sample ~16 %, the errors-in-variables correction ~5 %, the clip
-detection itself ~5 %, the population copy ~4 %. OpenCV's
-CalibrateDebevec spends its time in a dense SVD of a (70 P + 257) x (256 + 70) system per
-channel, so its cost grows with the frames as ours does.
+LAPACK dposv on a copy made once (memorial then ~0.12 s a call, 1.5-1.7x OpenCV).
+
+Second pass (issue 21; again every curve, quality figure and parameter the same, bit for bit,
+for all three methods on the six renders and the three real sets). Profiled on memorial and
+render-hable-8 (memorial, then hable-8), the time went to the clip statistics (25 %, 10 %: a
+256 x 256 joint table per pair and channel, then its float64 copy and two products), the
+sampler (18 %, 31 %: run six times, three fits and three judging samples, with a branch per
+observation), the reduced normal equations (12 %, 10 %: numpy passes over the observations, a
+transposed 512 KB add), the noise estimate (11 %, 14 %: a gather per frame), the re-projection
+residuals (9 %, 9 %), the observation masks (6 %, 6 %), the population copy (4 %, 4 %:
+strided pixels), and many small numpy steps. Now the kernel
+counts the partner statistics directly (count, sum and sum of squares of the shorter frame's
+level per level of the longer one, packed in one 64-bit word per level: one increment per
+pixel and channel, no joint table); one kernel pass per channel finds the observation mask,
+each pixel's observation count and the sampler's value bins, read by the sampler candidate by
+candidate without a branch; the sample's mask is the population's (no second test); the noise
+estimate's Immerkaer operator runs in the kernel (integer sums, rows prefetched); the reduced
+normal equations' three bincounts and the pair table's symmetrisation are in the kernel (the
+same sums in the same order, no fused multiply-adds), LAPACK takes the gauge-fixed copy as its
+transpose, and the L-curve's constant is computed only for the L-curve; the population is
+copied by the kernel. After, the default call (process time on the loaded machine; wall time
+about 0.6 of it): memorial ~0.055 s wall, of which the clip statistics ~30 % (15 pairs x 393k
+pixels x 3 channels, ~1.1-1.7 ms a pair: increments bound by the table's load-add-store), the
+clip detection ~5 %, the rest of the stack ~5 %, the three fit samples ~12 %, the reduced
+normal equations ~11 % and the Cholesky solves ~5 % (255 x 255, ~1 ms each in OpenBLAS), the
+quality report ~8 % and its judging samples ~5 %, the errors-in-variables correction ~6 %, the
+noise estimate ~4 %; render-hable-8 (8 frames of 480 x 360) ~0.04 s wall: the clip statistics
+~11 %, clip detection ~5 %, the fit samples ~19 %, the judging samples ~11 %, the quality
+report ~11 %, the errors-in-variables correction ~11 %, the reduced normal equations ~11 %, the
+Cholesky solves ~6 %, the noise estimate ~6 %. What remains is spread over many numpy steps of
+0.1-1 ms (np.interp in the re-projection residuals, the sampler's random keys and partial sort,
+numpy's own sums, which the kernels may not reorder). The quality report (judging samples,
+re-projection error, noise) and the errors-in-variables correction are about a third of our
+time; OpenCV computes neither. OpenCV's CalibrateDebevec spends its time in a dense SVD of a
+(70 P + 257) x (256 + 70) system per channel, on two threads on this machine (its process time
+is about twice its wall time when the second core is free; ours is single-threaded), so its
+wall time, and the ratio, move with the load of the shared machine.
 
 Real brackets are read from ../shared/data/hdr (``CAMOPTICS_SHARED_DATA`` overrides) and
 skipped when absent.
