@@ -63,6 +63,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -150,7 +151,8 @@ class _Pairs:
         za, zb = self.levels_ab()
         key = (self.q.astype(np.int64) * levels + za) * levels + zb
         u, inv = np.unique(key, return_inverse=True)
-        wt = np.bincount(inv.ravel(), weights=self.wt, minlength=u.size)
+        # cast: numpy's stubs type bincount as intp, also with float weights (then it returns float64)
+        wt = cast("NDArray[np.float64]", np.bincount(inv.ravel(), weights=self.wt, minlength=u.size))
         return _Pairs(
             (u // levels % levels) / top, (u % levels) / top, wt, (u // levels**2).astype(np.intp), levels
         )
@@ -425,7 +427,7 @@ def calibrate_mitsunaga1999(
         full.append(_Pairs(M[:, a_][keep], M[:, b_][keep], wt[keep], q[keep], L))
         # the held-out half is drawn per pixel: the pairs of one pixel share its observations'
         # noise, so a split of the pairs would see a curve bent to that noise as a better fit
-        pix_half = rng.random(z.shape[0]) < 0.5
+        pix_half = cast("NDArray[np.bool_]", rng.random(z.shape[0]) < 0.5)  # stubs: a bool for an int size
         pix_halves.append(pix_half)
         halves.append(np.broadcast_to(pix_half[:, None], wt.shape)[keep])
     # the order is chosen on two random halves of the pixels, the chosen order fitted on all of
