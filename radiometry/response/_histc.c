@@ -746,9 +746,19 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "camoptics.radiometry.response._histc",
-    "Histograms for the response calibration: joint frame histograms, sampler weights (see _stack.py).", -1,
+    "Counting kernels of the response calibration (see _stack.py).", -1,
     methods,
     NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__histc(void) { return PyModule_Create(&module); }
+/* VERSION: the set of functions and signatures above; _stack.response_kernel ignores a build of
+ * another version (a checkout updated without rebuilding the extension computes with numpy). */
+PyMODINIT_FUNC PyInit__histc(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m && PyModule_AddIntConstant(m, "VERSION", 2) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

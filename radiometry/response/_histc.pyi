@@ -1,5 +1,7 @@
 from typing import Any
 
+VERSION: int
+
 def sampler_weights(code: Any, P: int, n: int, n_bins: int, cand: Any, counts: Any, p: Any) -> None: ...
 def observations(
     levels: Any, itemsize: int, P: int, n: int, C: int, c: int, black: int, sat: int, n_bins: int, L: int,

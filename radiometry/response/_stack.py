@@ -643,16 +643,21 @@ def clip_histograms(
 USE_EXTENSION = True
 
 
+#: The version of the compiled kernels this code calls (``_histc.VERSION``).
+KERNEL_VERSION = 2
+
+
 def response_kernel() -> Any | None:
     """The compiled kernels ``camoptics.radiometry.response._histc``, or ``None`` (not built at
-    install, or switched off by :data:`USE_EXTENSION`): numpy and OpenCV compute the same."""
+    install, built from another version of the source, or switched off by
+    :data:`USE_EXTENSION`): numpy and OpenCV compute the same."""
     if not USE_EXTENSION:
         return None
     try:
         from camoptics.radiometry.response import _histc
     except ImportError:
         return None
-    return _histc
+    return _histc if getattr(_histc, "VERSION", None) == KERNEL_VERSION else None
 
 
 #: A pair of frames informs the partner test only when its longer frame holds at least this many
