@@ -558,10 +558,12 @@ def clip_histograms(
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
     also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
 
-    With ``partners`` (up to 256 levels), one joint histogram per pair of consecutive frames
-    and channel gives both (the compiled kernel ``_histc``, all channels of a pair in one
-    pass, or OpenCV's ``calcHist`` with the mask): its margins are the frames'
-    histograms, its rows the partner statistics; beyond 256 levels one histogram per frame and
+    With ``partners`` (up to 256 levels), each pair of consecutive frames gives both: the
+    compiled kernel ``_histc`` counts, per level of the longer frame, its pixels and the sum
+    and sum of squares of their levels in the shorter one (every channel of a pair in one
+    pass; the first frame's histogram with the first pair); without it, OpenCV's ``calcHist``
+    makes one joint histogram per pair and channel, whose margins are the frames' histograms
+    and whose rows are the partner statistics. Beyond 256 levels one histogram per frame and
     channel, and the partners where they are read (:func:`_top_partners`). The pixels are
     neither stacked nor copied.
     """
@@ -589,17 +591,23 @@ def clip_histograms(
     # frames' histograms, its rows the partner statistics (one pass over each pair)
     partner = np.empty((3, P - 1, C, L))
     kernel = response_kernel() if L == 256 and planes[0].dtype == np.uint8 else None
+    if kernel is not None:
+        # the rows' count, sum and sum of squares of each pair's joint histogram, counted
+        # directly (every channel in one pass, no 256 x 256 table): integers, so the same
+        # numbers as the joint histogram's margins and products with the levels
+        stats = np.zeros((P - 1, 3, C, L), np.int64)
+        h0 = np.zeros((C, L), np.int64)
+        for j in range(P - 1):
+            kernel.partner_hist(planes[j + 1], planes[j], m8, C, stats[j], h0 if j == 0 else None)
+        partner[...] = stats.transpose(1, 0, 2, 3)
+        hist[1:] = partner[0]
+        hist[0] = h0
+        return hist, partner
     for j in range(P - 1):
-        if kernel is not None:  # every channel of the pair in one pass
-            counts = np.zeros((C, L, L), np.int32)
-            kernel.joint_hist(planes[j + 1], planes[j], m8, C, counts)
         for c in range(C):
-            if kernel is not None:
-                J = counts[c].astype(np.float64)
-            else:
-                J = cv2.calcHist(
-                    [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
-                ).astype(np.float64)
+            J = cv2.calcHist(
+                [planes[j + 1], planes[j]], [c, C + c], m8, [L, L], [0, L, 0, L]
+            ).astype(np.float64)
             rows = J.sum(axis=1)
             partner[0, j, c] = rows
             partner[1, j, c] = J @ v
@@ -614,16 +622,21 @@ def clip_histograms(
 USE_EXTENSION = True
 
 
+#: The version of the compiled kernels this code calls (``_histc.VERSION``).
+KERNEL_VERSION = 2
+
+
 def response_kernel() -> Any | None:
     """The compiled kernels ``camoptics.radiometry.response._histc``, or ``None`` (not built at
-    install, or switched off by :data:`USE_EXTENSION`): numpy and OpenCV compute the same."""
+    install, built from another version of the source, or switched off by
+    :data:`USE_EXTENSION`): numpy and OpenCV compute the same."""
     if not USE_EXTENSION:
         return None
     try:
         from camoptics.radiometry.response import _histc
     except ImportError:
         return None
-    return _histc
+    return _histc if getattr(_histc, "VERSION", None) == KERNEL_VERSION else None
 
 
 #: A pair of frames informs the partner test only when its longer frame holds at least this many
@@ -797,13 +810,25 @@ def prepare_stack(
     s = 1 if population is None else max(1, int(np.sqrt(H * W / float(population))))
     rng = np.random.default_rng(0) if rng is None else rng
     oy, ox = (int(v) for v in rng.integers(0, s, size=2)) if s > 1 else (0, 0)
-    sub = [imgs[k][oy::s, ox::s] for k in order]
-    stack = np.stack(sub)
-    if stack.ndim == 3:
-        stack = stack[..., None]
-    if stack.shape[3] == 4:
-        stack = stack[..., :3]  # drop alpha
-    P, h, w_, C = stack.shape
+    first = imgs[order[0]][oy::s, ox::s]
+    h, w_ = first.shape[:2]
+    n_ch = 1 if first.ndim == 2 else first.shape[2]
+    C = 3 if n_ch == 4 else n_ch  # drop alpha
+    P = len(imgs)
+    stack = np.empty((P, h, w_, C), dtype=first.dtype)
+    kernel = response_kernel()
+    for j, k in enumerate(order):
+        im = imgs[k]
+        if kernel is not None and im.dtype in (np.uint8, np.uint16) and im.flags.c_contiguous:
+            kernel.subsample(im, im.dtype.itemsize, H, W, n_ch, C, oy, ox, s, stack[j])
+            continue
+        # channel by channel: numpy copies a strided plane several times faster than strided pixels
+        sub = im[oy::s, ox::s]
+        if sub.ndim == 2:
+            stack[j, :, :, 0] = sub
+        else:
+            for c in range(C):
+                stack[j, :, :, c] = sub[:, :, c]
     stack = stack.reshape(P, h * w_, C)
     if L != 2**bits:
         stack = ((stack.astype(np.int64) * L) >> bits).astype(np.uint16)
@@ -850,8 +875,9 @@ def prepare_stack(
                 else mid.astype(np.float32).mean(axis=2)
             )
         kernel = np.ones((3, 3), np.uint8)
-        rng_img = cv2.dilate(mid, kernel).astype(np.float32) - cv2.erode(mid, kernel).astype(np.float32)
-        con = np.ascontiguousarray(rng_img[oy::s, ox::s]).ravel()
+        # the 3x3 range at the population pixels only (taken before the conversion to float)
+        dil, ero = cv2.dilate(mid, kernel)[oy::s, ox::s], cv2.erode(mid, kernel)[oy::s, ox::s]
+        con = (dil.astype(np.float32) - ero.astype(np.float32)).ravel()
     return Stack(
         levels_idx=stack,
         pixel_index=pix,
@@ -872,16 +898,38 @@ def _size(shape: tuple[int, ...]) -> str:
     return f"{shape[1]}x{shape[0]}" + (f"x{shape[2]}" if len(shape) == 3 else "")
 
 
+#: Value bins of the stratified sampler (:func:`sample_pixels`).
+SAMPLER_BINS = 64
+
+
 def channel_observations(stack: Stack, channel: int) -> tuple[NDArray[np.integer], NDArray[np.bool_]]:
-    """Levels ``(P, n)`` of one channel and their observation mask (found once per stack)."""
-    lev = stack.levels_idx[:, :, channel]
+    """Levels ``(P, n)`` of one channel and their observation mask (found once per stack).
+
+    With the compiled kernel the same pass also counts each pixel's observations and finds the
+    sampler's value bins (:func:`_inclusion_weights`), cached with the mask.
+    """
+    lev = stack.levels_idx
     key = ("observations", channel)
     if key not in stack.cache:
-        stack.cache[key] = observation_mask(
-            lev, stack.clip.black[channel], stack.clip.saturation[channel], axis=0
-        )
+        kernel = response_kernel()
+        P, n, C = lev.shape
+        if kernel is not None and lev.dtype in (np.uint8, np.uint16) and lev.flags.c_contiguous:
+            obs_u8 = np.empty((P, n), np.uint8)
+            n_obs = np.empty(n, np.int64)
+            code = np.empty((n, P), np.uint8)
+            kernel.observations(
+                lev, lev.dtype.itemsize, P, n, C, channel, int(stack.clip.black[channel]),
+                int(stack.clip.saturation[channel]), SAMPLER_BINS, stack.levels, obs_u8, n_obs, code,
+            )
+            stack.cache[key] = obs_u8.view(np.bool_)
+            stack.cache[("observations per pixel", channel)] = n_obs
+            stack.cache[("sampler codes", channel)] = code
+        else:
+            stack.cache[key] = observation_mask(
+                lev[:, :, channel], stack.clip.black[channel], stack.clip.saturation[channel], axis=0
+            )
     obs: NDArray[np.bool_] = stack.cache[key]
-    return lev, obs
+    return lev[:, :, channel], obs
 
 
 def no_observations_error(stack: Stack, channel: int) -> ValueError:
@@ -938,7 +986,7 @@ def sample_pixels(
     lev, obs = channel_observations(stack, channel)
     P = lev.shape[0]
     L = stack.levels
-    n_bins = 64
+    n_bins = SAMPLER_BINS
     key_n = ("observations per pixel", channel)
     if key_n not in stack.cache:
         stack.cache[key_n] = np.count_nonzero(obs, axis=0)
@@ -964,14 +1012,14 @@ def sample_pixels(
     if n_target < cand.size:
         pick = np.argpartition(key, n_target)[: n_target + 1]
         k = key[pick].max()  # threshold: pixel i is taken iff u_i < k p_i
-        pick = pick[key[pick] < k]
+        # sorted positions in the sorted candidates: the pixels in index order
+        pick = np.sort(pick[key[pick] < k])
         incl = np.minimum(1.0, k * p[pick])
     else:
         pick = np.arange(cand.size)
         incl = np.ones(cand.size)
-    srt = np.argsort(cand[pick])
-    dw = 1.0 / incl[srt]
-    return cand[pick][srt], dw / dw.mean()
+    dw = 1.0 / incl
+    return cand[pick], dw / dw.mean()
 
 
 def _inclusion_weights(
@@ -980,18 +1028,19 @@ def _inclusion_weights(
     """``max_j 1 / n_jb`` over the exposures ``j`` where each candidate is observed (0: none).
 
     ``n_jb`` counts the observed candidates of exposure ``j`` in value bin ``b`` (64 bins of
-    levels). In the compiled kernel when it is built (two passes over the candidates' levels),
-    else in numpy from value bins found once per stack; the same numbers either way.
+    levels). In the compiled kernel when it is built (two passes over the candidates' value
+    bins, found once per stack by :func:`channel_observations`), else in numpy from value bins
+    found once per stack; the same numbers either way.
     """
     lev_all = stack.levels_idx
-    P, n, C = lev_all.shape
+    P, n, _ = lev_all.shape
     L = stack.levels
     kernel = response_kernel()
-    if kernel is not None and lev_all.dtype in (np.uint8, np.uint16) and lev_all.flags.c_contiguous:
+    code = stack.cache.get(("sampler codes", channel))
+    if kernel is not None and code is not None and n_bins == SAMPLER_BINS:
         out = np.empty(cand.size)
         kernel.sampler_weights(
-            lev_all, lev_all.dtype.itemsize, np.ascontiguousarray(obs), cand.astype(np.int64),
-            P, n, C, channel, n_bins, L, np.zeros((P, n_bins), np.int64), out,
+            code, P, n, n_bins, np.ascontiguousarray(cand, np.int64), np.zeros((P, n_bins), np.int64), out
         )
         return out
     key_c = ("sampler bins", channel)
@@ -1013,9 +1062,14 @@ def _inclusion_weights(
 def sample_matrix(
     stack: Stack, channel: int, idx: NDArray[np.intp]
 ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
-    """Levels of the sampled pixels, shape (N, P), and their observation mask (N, P)."""
-    z = np.ascontiguousarray(stack.levels_idx[:, idx, channel].T).astype(np.intp)
-    obs = observation_mask(z, stack.clip.black[channel], stack.clip.saturation[channel], axis=1)
+    """Levels of the sampled pixels, shape (N, P), and their observation mask (N, P).
+
+    The mask is the population's (:func:`channel_observations`) at the sampled pixels: the
+    test is pixel by pixel, so it is the same as testing the sample's levels again.
+    """
+    lev, obs_all = channel_observations(stack, channel)
+    z = np.ascontiguousarray(lev[:, idx].T).astype(np.intp)
+    obs = np.ascontiguousarray(obs_all[:, idx].T)
     return z, obs
 
 

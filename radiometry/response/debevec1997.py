@@ -96,6 +96,7 @@ def reduced_normal_equations(
     a: NDArray[np.float64],
     log_t: NDArray[np.float64],
     L: int,
+    constant: bool = True,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float]:
     """Data part of the normal equations in ``g`` after eliminating ``ln E_i`` exactly.
 
@@ -104,6 +105,9 @@ def reduced_normal_equations(
     ``ln E_i`` block is diagonal; with ``U`` the sparse ``N x L`` matrix of ``a_ij`` at
     ``(i, z_ij)`` and ``s_i = sum_j a_ij``,
     ``H = diag(sum a at z) - U^T diag(1/s) U`` and the matching right-hand side.
+
+    With ``constant=False`` the constant ``K`` (needed only to compare residuals, by the
+    L-curve and the cross-validation) is not computed and returned as NaN.
 
     Returns
     -------
@@ -115,23 +119,40 @@ def reduced_normal_equations(
     if not keep.all():
         z, a, s = z[keep], a[keep], s[keep]
     nz = a > 0
-    rows, cols_j = np.nonzero(nz)  # observations, pixel by pixel
-    cols = z[rows, cols_j]
-    vals = a[rows, cols_j]
-    inv_s = 1.0 / s[rows]
+    # observations, pixel by pixel (a boolean mask reads them in the order of np.nonzero)
+    per_pixel = np.count_nonzero(nz, axis=1)
+    rows = np.repeat(np.arange(z.shape[0]), per_pixel)
+    cols = z[nz]
+    vals = a[nz]
+    inv_s = np.repeat(1.0 / s, per_pixel)
     M = _pair_matrix(rows, cols, vals, inv_s, z.shape[1], L)
-    # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
-    diag = np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L)
-    H = M + M.T
-    np.negative(H, out=H)
-    H[np.diag_indices(L)] += diag
     ab = a * log_t[None, :]
     abs_ = ab.sum(axis=1)
-    # c = sum_ij a_ij ln t_j e_z - sum_i (sum_j a_ij ln t_j) a_i / s_i
-    c = cast("NDArray[np.float64]", np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
-        cols, weights=(a * (abs_ / s)[:, None])[nz], minlength=L
-    ))
-    K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s))
+    kernel = response_kernel()
+    if kernel is not None:
+        # the three bincounts below in one pass, the same sums in the same order; the pair table
+        # symmetrised in blocks (numpy's transposed read misses the cache)
+        diag, c1, c2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        N, P = z.shape
+        kernel.rne_vectors(
+            np.ascontiguousarray(z, np.int64), np.ascontiguousarray(a, np.float64),
+            np.ascontiguousarray(log_t, np.float64), np.ascontiguousarray(s, np.float64),
+            np.ascontiguousarray(abs_, np.float64), N, P, L, diag, c1, c2,
+        )
+        c = c1 - c2
+        H = M
+        kernel.reduce_pairs(H, diag, L)
+    else:
+        # diagonal: sum a_ij - a_ij^2 / s_i (the pairs of an observation with itself)
+        diag = cast("NDArray[np.float64]", np.bincount(cols, weights=vals - vals * vals * inv_s, minlength=L))
+        H = M + M.T
+        np.negative(H, out=H)
+        H[np.diag_indices(L)] += diag
+        # c = sum_ij a_ij ln t_j e_z - sum_i (sum_j a_ij ln t_j) a_i / s_i
+        c = cast("NDArray[np.float64]", np.bincount(cols, weights=ab[nz], minlength=L) - np.bincount(
+            cols, weights=(a * (abs_ / s)[:, None])[nz], minlength=L
+        ))
+    K = float(np.sum(ab * log_t[None, :]) - np.sum(abs_**2 / s)) if constant else float("nan")
     return H, c, float(vals.sum()), K
 
 
@@ -149,7 +170,8 @@ def _pair_matrix(
     if kernel is not None:
         M = np.zeros((L, L))
         kernel.pair_products(
-            rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(vals, np.float64),
+            np.ascontiguousarray(rows, np.int64), np.ascontiguousarray(cols, np.int64),
+            np.ascontiguousarray(vals, np.float64),
             np.ascontiguousarray(inv_s, np.float64), P, L, M,
         )
         return M
@@ -196,13 +218,16 @@ def _solve_free(H: NDArray[np.float64], c: NDArray[np.float64], mid: int) -> NDA
     n = H.shape[0] - 1
 
     def without_mid() -> NDArray[np.float64]:
-        Hk = np.empty((n, n), order="F")  # one copy without row and column mid, for LAPACK
+        # one copy without row and column mid, row by row; H is exactly symmetric (the pair table
+        # is symmetrised, the smoothness stencil is), so its transpose, the Fortran-ordered view
+        # LAPACK takes without a copy, is the same matrix
+        Hk = np.empty((n, n))
         Hk[:mid, :mid] = H[:mid, :mid]
         Hk[:mid, mid:] = H[:mid, mid + 1 :]
         Hk[mid:, :mid] = H[mid + 1 :, :mid]
         Hk[mid:, mid:] = H[mid + 1 :, mid + 1 :]
         Hk[np.diag_indices_from(Hk)] += 1e-10 * float(np.trace(Hk)) / n
-        return Hk
+        return Hk.T
 
     ck = np.delete(c, mid)
     # one LAPACK call (Cholesky factor and solve): scipy.linalg.solve's checks cost more than
@@ -338,7 +363,7 @@ def solve_g(
         a = a * design_weight[:, None]
     log_t = np.log(times_s)
     S = smoothness_matrix(L, w)
-    H, c, total, K = reduced_normal_equations(z, a, log_t, L)
+    H, c, total, K = reduced_normal_equations(z, a, log_t, L, constant=smoothness == "lcurve")
     if smoothness == "cv":
         rng = np.random.default_rng(0) if rng is None else rng
         fold = rng.random(z.shape[0]) < 0.5

@@ -83,28 +83,11 @@ def estimate_noise_codes(
     scale = 2**stack.bit_depth // stack.levels
     lo = (stack.clip.black[channel] + 1) * scale
     hi = stack.clip.saturation[channel] * scale
-    v1, v2 = [], []
-    offs = np.arange(-2, 4)
-    # flat offsets of the 6x6 neighbourhoods into each image's buffer, found once for all frames
     nch = 1 if stack.images[0].ndim == 2 else stack.images[0].shape[2]
-    flat = ((r[:, None, None] + offs[None, :, None]) * W + (col[:, None, None] + offs[None, None, :]))
-    flat = flat * nch + (0 if nch == 1 else channel)
-    m3 = _M.ravel().astype(np.float32)
-    for j, im in enumerate(stack.images):
-        # the 6x6 neighbourhood: M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
-        buf = im.reshape(-1) if im.flags.c_contiguous else np.ascontiguousarray(im).reshape(-1)
-        raw = np.take(buf, flat[obs[sel, j]])  # the observations' neighbourhoods only
-        flat36 = raw.reshape(-1, 36)
-        ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
-        # float32 is exact here: integer codes, sums of at most 16 of them times 4
-        patch = raw[ok].astype(np.float32)
-        c3 = patch[:, 1:4, 1:4].reshape(-1, 9)
-        v1.append(np.abs(c3 @ m3))
-        rows = patch[:, 0::2, :] + patch[:, 1::2, :]
-        blocks = (rows[:, :, 0::2] + rows[:, :, 1::2]) * np.float32(0.25)
-        v2.append(np.abs(blocks.reshape(-1, 9) @ m3))
-    a1 = np.concatenate(v1).astype(np.float64)
-    a2 = np.concatenate(v2).astype(np.float64)
+    found = _immerkaer_kernel(stack, channel, r, col, obs[sel], lo, hi, nch)
+    if found is None:
+        found = _immerkaer_numpy(stack, channel, r, col, obs[sel], lo, hi, nch, W)
+    a1, a2 = found
     if a1.size < 20:
         return float("nan")
     # white noise: the 2x2 means have half its sigma; noise correlated over a few pixels
@@ -112,6 +95,65 @@ def estimate_noise_codes(
     s1 = 1.4826 * float(np.median(a1)) / 6.0
     s2 = 2.0 * 1.4826 * float(np.median(a2)) / 6.0
     return max(s1, s2)
+
+
+def _immerkaer_kernel(
+    stack: Stack, channel: int, r: NDArray[np.intp], col: NDArray[np.intp], obs: NDArray[np.bool_],
+    lo: int, hi: int, nch: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """:func:`_immerkaer_numpy` in the compiled kernel (the same values), or None without it."""
+    from camoptics.radiometry.response._stack import response_kernel
+
+    kernel = response_kernel()
+    ims = stack.images
+    if kernel is None or any(im.dtype not in (np.uint8, np.uint16) for im in ims):
+        return None
+    H, W = stack.shape
+    m = r.size
+    r64, c64 = np.ascontiguousarray(r, np.int64), np.ascontiguousarray(col, np.int64)
+    take = np.ascontiguousarray(obs.T).view(np.uint8)  # (P, m)
+    a1, a2 = np.empty(len(ims) * m), np.empty(len(ims) * m)
+    k = 0
+    for j, im in enumerate(ims):
+        k += kernel.immerkaer(
+            np.ascontiguousarray(im), im.dtype.itemsize, H, W, nch, 0 if nch == 1 else channel, r64, c64,
+            take[j], int(lo), int(hi), a1[k:], a2[k:],
+        )
+    return a1[:k], a2[:k]
+
+
+def _immerkaer_numpy(
+    stack: Stack, channel: int, r: NDArray[np.intp], col: NDArray[np.intp], obs: NDArray[np.bool_],
+    lo: int, hi: int, nch: int, W: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Immerkaer's operator at the observations' 6x6 neighbourhoods whose codes are in [lo, hi).
+
+    ``|M * centre 3x3|`` and ``|M * 3x3 of 2x2 block means|``, frame after frame.
+    """
+    offs = np.arange(-2, 4)
+    # flat offsets of the 6x6 neighbourhoods into each image's buffer, found once for all frames
+    flat = ((r[:, None, None] + offs[None, :, None]) * W + (col[:, None, None] + offs[None, None, :]))
+    flat = flat * nch + (0 if nch == 1 else channel)
+    m3 = _M.ravel().astype(np.float32)
+    # every frame's 6x6 neighbourhoods of the pixels (one index array for all frames), then the
+    # observations' only, frame after frame, and every step below once on all of them
+    nbhd = np.empty((len(stack.images), *flat.shape), dtype=stack.images[0].dtype)
+    for j, im in enumerate(stack.images):
+        buf = im.reshape(-1) if im.flags.c_contiguous else np.ascontiguousarray(im).reshape(-1)
+        np.take(buf, flat, out=nbhd[j])
+    raw = nbhd[obs.T]
+    # M on the centre 3x3 (scale 1) and on the 3x3 of 2x2 block means
+    flat36 = raw.reshape(-1, 36)
+    ok = (flat36.min(axis=1) >= lo) & (flat36.max(axis=1) < hi)
+    # float32 is exact here: integer codes, sums of at most 16 of them times 4 (so the order
+    # of the sums does not matter)
+    patch = raw[ok].astype(np.float32)
+    c3 = patch[:, 1:4, 1:4].reshape(-1, 9)
+    rows = patch[:, 0::2, :] + patch[:, 1::2, :]
+    blocks = (rows[:, :, 0::2] + rows[:, :, 1::2]) * np.float32(0.25)
+    a1 = np.abs(c3 @ m3).astype(np.float64)
+    a2 = np.abs(blocks.reshape(-1, 9) @ m3).astype(np.float64)
+    return a1, a2
 
 
 def reprojection_residuals(
@@ -147,8 +189,9 @@ def reprojection_residuals(
     lt = np.log(times_s)[None, :]
     lnE = (ww * (lg[zz] - lt)).sum(axis=1) / s
     pred = np.interp((lnE[:, None] + lt)[oo], lg, np.arange(g.size, dtype=np.float64))
-    nn = np.broadcast_to(n[:, None], zz.shape)[oo]
-    return zz[oo] - pred, nn, zz[oo]
+    nn = np.repeat(n, n)  # each observation carries its pixel's count (rows in order)
+    zo = zz[oo]
+    return zo - pred, nn, zo
 
 
 def errors_in_variables_correction(
