@@ -69,8 +69,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import isotonic_regression
 
+from camoptics.core.batch import single_threaded_blas
 from camoptics.radiometry.response._stack import (
-    blas_single_thread,
     channel_sample,
     code_weights,
     prepare_stack,
@@ -442,7 +442,7 @@ def calibrate_mitsunaga1999(
         slice(max(lo, b + 1), min(hi, s - 1) + 1)
         for b, s in zip(stack.clip.black, stack.clip.saturation, strict=True)
     ]
-    with blas_single_thread():
+    with single_threaded_blas():
         if order is None:
             errs: dict[int, float] = {}
             for N in range(1, max_order + 1):
