@@ -38,28 +38,31 @@ missed). Batches hold one image per worker, so their peak must not grow with the
 Plots: ``docs/scaling_time.png`` and ``docs/scaling_memory.png`` (log-log, matplotlib's Agg
 backend), written by this tool (``--plots DIR`` elsewhere, ``--no-plots`` none).
 
-Where the time goes (the run of the committed plots, 2026-12-17 on the merged tree, 7.6 minutes
-at load 5-10 on 2 cores, and profiles of single cases):
+Where the time goes (the run of the committed plots, 2026-12-17 after the rig's block Jacobian
+and the response kernels, 155 s at load 0.3-1.2 on 2 cores; the earlier run on the same day, 7.6
+minutes at load 5-10, where it differs; and profiles of single cases):
 
-- calibrate at 1 MP: ours 0.07-0.14x. ``cv2.findChessboardCornersSB``, our first detector,
-  costs ~110 ms of CPU on a 1224 x 816 view (images up to ``max_side_px`` = 1280 get no reduced
-  copy), where the baseline's classic detector takes 3-5 ms on these clean renders; a copy
-  reduced 2x would bring SB to ~40 ms. From 24 MP up the reduced copy and the faster PNG decode
-  win: 2.0x at 24 MP, 2.1x at 48 MP, and our time grows as MP^0.25 against the baseline's
-  MP^1.10. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a 24-MP run.
-- rig: ``calibrate_rig`` 0.48-0.90x ``cv2.calibrateMultiview`` at 2-8 cameras (the
-  single-camera initialisations, see bench_rig). After issue 21c (the block Jacobian, see
-  bench_rig; ``--only rig``, 2026-12-17, load 2-3): 1.9-2.2x, ours 0.08 / 0.17 / 0.30 s and
-  3 / 5 / 9 MB peak at 2 / 4 / 8 cameras, where main before it gave 1.03-1.32x, 0.15 / 0.33 /
-  0.63 s and 9 / 23 / 44 MB in the same session (the dense Jacobian).
-- correct: the batch's peak memory is flat in the batch size (26 MB in one process, 67-68 MB with
-  2 workers, one image each); each output is written atomically with an fsync (~25 of the ~85
-  ms a file go to ``fsync`` and the rename, cProfile of ``correct_file``) and the disk
-  serialises them; the plain loop does not fsync.
+- calibrate at 1 MP: ours 0.11-0.30x (0.07-0.14x at load 5-10). ``cv2.findChessboardCornersSB``,
+  our first detector, costs ~110 ms of CPU on a 1224 x 816 view (images up to ``max_side_px`` =
+  1280 get no reduced copy), where the baseline's classic detector takes 3-5 ms on these clean
+  renders; a copy reduced 2x would bring SB to ~40 ms. From 24 MP up the reduced copy and the
+  faster PNG decode win: 1.7x at 24 MP, 2.6x at 48 MP, and our time grows as MP^0.24 against the
+  baseline's MP^1.07. A process pool costs 70-170 ms to start (measured at load 15), 1-2 % of a
+  24-MP run.
+- rig: 1.8-1.9x ``cv2.calibrateMultiview`` at 2-8 cameras, ours 0.06 / 0.08 / 0.14 s and 3 / 5 /
+  8 MB peak at 2 / 4 / 8 cameras. Before the block Jacobian (issue 21c, see bench_rig) 0.48-0.90x
+  at load 5-10, and 1.03-1.32x, 0.15 / 0.33 / 0.63 s and 9 / 23 / 44 MB in the helper's session
+  at load 2-3 (the dense Jacobian).
+- correct: the batch's peak memory is flat in the batch size (25-28 MB in one process, 66-68 MB
+  with 2 workers, one image each); on the idle machine the plain loop is faster from 8 files on
+  (ours 0.53-0.82x; 0.68-3.6x at load 5-10, where the loop had no second core); each output is
+  written atomically with an fsync (~25 of the ~85 ms a file go to ``fsync`` and the rename,
+  cProfile of ``correct_file``) and the disk serialises them; the plain loop does not fsync.
 - photometric: least squares (masked: the C kernel gathers the mask's readings per tile, and
-  forms the residuals) 0.16-0.87x one pinv product over every pixel without residuals; the
-  default robust estimator 20-100x the least squares. Integration: ``lsq`` on the sphere's mask
-  0.03-0.05x the FFT (38 s and 1.3 GB at 4 MP), ``dct`` 0.81-0.86x.
+  forms the residuals) 0.52-0.87x one pinv product over every pixel without residuals (0.16-0.87x
+  at load 5-10); the default robust estimator 20-100x the least squares. Integration: ``lsq`` on
+  the sphere's mask 0.04-0.05x the FFT (11 s and 1.3 GB at 4 MP; 38 s at load 5-10), ``dct``
+  0.83-0.88x.
 """
 
 from __future__ import annotations
