@@ -228,13 +228,15 @@ def _camera_files(cameras: tuple[str, ...]) -> list[list[str]]:
 @click.option("--report", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write an HTML report.")
 @click.option("--workers", type=COUNT, default=None, help="Detection processes (default: all cores).")
+@click.option("--no-cache", is_flag=True, help="Do not read or write the corner cache beside the images.")
 @_json
 @guard_outputs({"out": "--out", "kalibr": "--kalibr", "ros": "--ros", "colmap": "--colmap", "report": "--report"},
                ["cameras"])
 def rig_cmd(cameras: tuple[str, ...], board: str, out: Path, names: tuple[str, ...],
             models: tuple[str, ...], reference: str | None, match: str, no_outliers: bool,
             compare_opencv: bool, uncertainty: str, board_warp: bool, kalibr: Path | None, ros: Path | None,
-            colmap: Path | None, report: Path | None, workers: int | None, as_json: bool) -> None:  # fmt: skip
+            colmap: Path | None, report: Path | None, workers: int | None, no_cache: bool,
+            as_json: bool) -> None:  # fmt: skip
     """Calibrate a rig of cameras (stereo or N cameras, pinhole and fisheye mixed)."""
     from camoptics.calibration.formats.rig import save_rig, write_colmap_rig, write_kalibr_rig, write_ros_stereo
     from camoptics.calibration.rig import calibrate_rig, compare_calibrate_multiview, observations_from_images
@@ -249,7 +251,7 @@ def rig_cmd(cameras: tuple[str, ...], board: str, out: Path, names: tuple[str, .
     files = _camera_files(cameras)
     obs, b = observations_from_images(files, board, names=list(names) or None,
                                       lens_models=lm, match=match, progress=not as_json,
-                                      workers=workers)  # fmt: skip
+                                      workers=workers, cache=not no_cache)  # fmt: skip
     ref: Any = 0 if reference is None else (int(reference) if reference.isdigit() else reference)
     rig = calibrate_rig(obs, b.object_points(), reference=ref, board=b.spec,
                         outlier_rejection=not no_outliers, uncertainty=uncertainty,

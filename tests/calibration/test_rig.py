@@ -161,8 +161,9 @@ def test_rendered_sample_rig():
     truth = json.loads((root / "truth.json").read_text())
     names = [c["name"] for c in truth["cameras"]]
     lm = [c["model"]["lens_model"] for c in truth["cameras"]]
+    # cache=False: the corner cache would be written beside the bundled images, into data/
     cams, b = observations_from_images([str(root / n) for n in names], truth["board"],
-                                       names=names, lens_models=lm, workers=1,
+                                       names=names, lens_models=lm, workers=1, cache=False,
                                        settings=DetectionSettings(timeout_s=None))  # fmt: skip
     assert [c.lens_model for c in cams] == ["opencv5", "opencv5", "fisheye"]
     rig = calibrate_rig(cams, b.object_points(), board=b.spec)

@@ -22,6 +22,7 @@ def test_rig_json_and_rectify(run_cli, sample, tmp_path):
         "--model", "opencv5", "--model", "opencv5", "--model", "fisheye",
         "--board", "chessboard:9x6:25mm", "--out", out, "--report", tmp_path / "rig.html",
         "--colmap", tmp_path / "colmap", "--workers", "1", "--json", "--board-warp",
+        "--no-cache",  # the corner cache would be written beside the bundled images, into data/
     )  # fmt: skip
     assert code == 0, err
     d = json.loads(stdout)
@@ -76,7 +77,7 @@ def test_camera_never_seen_with_the_others_is_named(run_cli, sample, tmp_path):
     code, _, err = run_cli(
         "rig", "--camera", lonely, "--camera", sample / "cam1", "--camera", sample / "cam2",
         "--model", "opencv5", "--model", "opencv5", "--model", "fisheye",
-        "--board", "chessboard:9x6:25mm", "--out", tmp_path / "rig.yaml", "--workers", "1",
+        "--board", "chessboard:9x6:25mm", "--out", tmp_path / "rig.yaml", "--workers", "1", "--no-cache",
     )  # fmt: skip
     assert code == 2
     assert "camoptics: error: camera cam0 never sees the board in the same frame as any other" in err
