@@ -526,21 +526,6 @@ def channel_names(n: int) -> tuple[str, ...]:
     return ("R", "G", "B") if n == 3 else ("Y",) if n == 1 else tuple(f"C{c}" for c in range(n))
 
 
-def level_histograms(levels_idx: NDArray[np.integer], L: int) -> NDArray[np.float64]:
-    """Histograms ``(P, C, L)`` of population levels ``(P, n, C)``."""
-    P, _, C = levels_idx.shape
-    if levels_idx.dtype == np.uint8 and L == 256:
-        import cv2
-
-        out = np.empty((P, C, L))
-        for j in range(P):
-            for c in range(C):
-                out[j, c] = cv2.calcHist([levels_idx[j, :, c].reshape(1, -1)], [0], None, [256], [0, 256]).ravel()
-        return out
-    flat = levels_idx.astype(np.int64) + (np.arange(P)[:, None, None] * C + np.arange(C)) * L
-    return np.bincount(flat.ravel(), minlength=P * C * L).reshape(P, C, L).astype(np.float64)
-
-
 #: Pixels the clipping levels are found on: the same for every method and for the merge
 #: (:func:`camoptics.radiometry.hdr.merge_hdr`), whatever population a method samples from.
 CLIP_PIXELS = 200000
@@ -556,7 +541,8 @@ def clip_histograms(
     """Level histograms ``(P, C, levels)`` of a regular subset of about :data:`CLIP_PIXELS` pixels.
 
     ``images`` in exposure order; ``mask`` (H, W) True where a pixel counts. With ``partners``
-    also the partner statistics of :func:`partner_statistics`: ``(hist, partner)``.
+    also the partner statistics ``(3, P - 1, C, levels)``: the count, sum and sum of squares of
+    the levels in frame ``j`` of the pixels at each level of frame ``j + 1``: ``(hist, partner)``.
 
     With ``partners`` (up to 256 levels), each pair of consecutive frames gives both: the
     compiled kernel ``_histc`` counts, per level of the longer frame, its pixels and the sum
@@ -691,33 +677,13 @@ def _level_plane(im: NDArray[Any], bit_depth: int, levels: int) -> NDArray[Any]:
     return np.ascontiguousarray(im)
 
 
-def partner_statistics(levels_idx: NDArray[np.integer], L: int) -> NDArray[np.float64]:
-    """How the pixels at each level of frame ``j + 1`` read in the shorter frame ``j``.
-
-    Returns ``(3, P - 1, C, L)``: the count, sum and sum of squares of the partner levels
-    (frame ``j``) of the pixels at each level of frame ``j + 1``, frames in exposure order,
-    for population levels ``(P, n, C)`` (every pair; :func:`clip_histograms` computes the same
-    from joint histograms, for the pairs that are read).
-    """
-    P, _, C = levels_idx.shape
-    out = np.zeros((3, max(P - 1, 0), C, L))
-    for j in range(P - 1):
-        for c in range(C):
-            k = levels_idx[j + 1, :, c].astype(np.intp)
-            v = levels_idx[j, :, c].astype(np.float64)
-            out[0, j, c] = np.bincount(k, minlength=L)[:L]
-            out[1, j, c] = np.bincount(k, weights=v, minlength=L)[:L]
-            out[2, j, c] = np.bincount(k, weights=v * v, minlength=L)[:L]
-    return out
-
-
 def _partner_contamination(
     part: NDArray[np.float64], p: int, w: int, width: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Fraction of clipped pixels at distances ``p .. p+width-1`` from the top, from their partners.
 
-    ``part`` is one channel's :func:`partner_statistics`, ``(3, P - 1, L)``. A level's pixels
-    are a mixture of clipped pixels, whose readings in the shorter frame are those of the
+    ``part`` is one channel's partner statistics from :func:`clip_histograms`, ``(3, P - 1, L)``.
+    A level's pixels are a mixture of clipped pixels, whose readings in the shorter frame are those of the
     pixels at the clip's peak ``p`` (any exposure beyond the clip), and unclipped ones, which
     read what the brightness transfer function of the pair makes of that level: a smooth
     function, extrapolated from ``p + w <= d < p + 4w`` by a weighted straight line. The
